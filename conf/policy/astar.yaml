@@ -1,0 +1,2 @@
+# Follow the static A* guidance P_g; blind to moving obstacles.
+name: astar

@@ -1,0 +1,2 @@
+# Greedy actions of a DQN checkpoint (needs checkpoint=PATH).
+name: dqn

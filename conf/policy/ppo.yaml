@@ -1,0 +1,2 @@
+# Greedy actions of a PPO checkpoint (needs checkpoint=PATH).
+name: ppo

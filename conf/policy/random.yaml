@@ -1,0 +1,2 @@
+# Uniform random actions (seeded with eval.seed).
+name: random

@@ -1,0 +1,20 @@
+"""Evaluate a policy on seeded worlds: `python eval.py policy=astar_replan eval.episodes=200`.
+
+See docs/evaluation.md. All logic lives in :mod:`hybridnav.evaluation`.
+"""
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from hybridnav.evaluation import evaluate
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+def main(cfg: DictConfig) -> None:
+    hc = HydraConfig.get()
+    evaluate(cfg, hc.runtime.output_dir, overrides=list(hc.overrides.task))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,211 @@
+"""``eval.py``'s logic: config -> policy -> episodes -> metrics -> files.
+
+:func:`evaluate` validates everything first (eval settings, the checkpoint, the env config, the map's
+free area), then runs ``eval.episodes`` episodes and writes, in ``output_dir``:
+
+* ``eval.json``: the metrics of :func:`hybridnav.evaluation.metrics.summarize` plus ``policy``,
+  ``checkpoint`` and the resolved ``config`` the episodes ran under;
+* ``episodes.csv``: one row per episode (:data:`hybridnav.evaluation.metrics.CSV_COLUMNS`);
+* ``renders/episode_XXXX.gif`` and ``.png`` for the first ``eval.render`` episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from hybridnav.config import WorldSettings, env_settings
+from hybridnav.env.grid_env import GridNavEnv
+from hybridnav.evaluation.metrics import format_table, summarize, write_episodes_csv
+from hybridnav.evaluation.policies import (
+    LEARNED,
+    AStarFollower,
+    AStarReplan,
+    LearnedPolicy,
+    Policy,
+    RandomPolicy,
+)
+from hybridnav.evaluation.runner import RunResult, run_episodes
+from hybridnav.evaluation.settings import EvalSettings, eval_settings, merge_env_config
+from hybridnav.rendering import save_episode
+
+CHECKPOINT_KEYS = ("algo", "config", "obs_shape")
+
+
+def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolicy, dict[str, Any]]:
+    """Load a checkpoint for ``policy=ppo`` / ``policy=dqn``: (greedy policy, checkpoint dict).
+
+    Raises:
+        FileNotFoundError: the file does not exist (names key ``checkpoint`` and the path).
+        ValueError: the file is truncated or not a hybridnav checkpoint, or it was trained with
+            another algorithm than ``name``.
+    """
+    from hybridnav.training.checkpoint import load_checkpoint, load_policy  # the training issue's API
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"config key 'checkpoint': checkpoint file not found: {path}")
+    try:
+        ckpt = load_checkpoint(str(p))
+    except Exception as err:  # torch.load's errors on a damaged file are of many types
+        raise ValueError(
+            f"config key 'checkpoint': cannot read {path} (truncated or not a hybridnav checkpoint): {err}"
+        ) from err
+    if not isinstance(ckpt, dict) or any(k not in ckpt for k in CHECKPOINT_KEYS):
+        have = sorted(ckpt) if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise ValueError(
+            f"config key 'checkpoint': {path} is not a hybridnav checkpoint "
+            f"(needs keys {list(CHECKPOINT_KEYS)}, has {have})"
+        )
+    if ckpt["algo"] != name:
+        raise ValueError(
+            f"config key 'checkpoint': {path} holds a '{ckpt['algo']}' model but policy={name}; "
+            f"use policy={ckpt['algo']}"
+        )
+    try:
+        module, _ = load_policy(str(p), device=device)
+    except Exception as err:
+        raise ValueError(f"config key 'checkpoint': cannot build the policy stored in {path}: {err}") from err
+    return LearnedPolicy(module, name), ckpt
+
+
+def build_policy(name: str, seed: int, device: str) -> Policy:
+    """A classical policy by name (``astar``, ``astar_replan``, ``random``)."""
+    if name == "astar":
+        return AStarFollower()
+    if name == "astar_replan":
+        return AStarReplan()
+    if name == "random":
+        return RandomPolicy(seed, device=device)
+    raise ValueError(f"config key 'policy.name': no classical policy named {name!r}")
+
+
+def _plain(cfg: Any) -> dict[str, Any]:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg)
+
+
+def _obs_shape(settings: WorldSettings) -> tuple[int, int, int]:
+    return (2 * settings.fov.stack, settings.fov.size, settings.fov.size)
+
+
+def _chunks(episodes: int, pool_size: int) -> list[int]:
+    size = min(episodes, pool_size)
+    out = [size] * (episodes // size)
+    if episodes % size:
+        out.append(episodes % size)
+    return out
+
+
+def evaluate(
+    cfg: Any,
+    output_dir: str | Path,
+    overrides: Sequence[str] = (),
+    *,
+    echo: bool = True,
+) -> dict[str, Any]:
+    """Evaluate the configured policy; write ``eval.json``, ``episodes.csv`` and renders.
+
+    Args:
+        cfg: the composed ``conf/eval.yaml`` (DictConfig or plain dict).
+        output_dir: where to write (Hydra's run dir from ``eval.py``).
+        overrides: Hydra's task overrides; for learned policies they decide which env groups
+            replace the ones stored in the checkpoint.
+        echo: print the metrics table.
+
+    Returns:
+        The content of ``eval.json``.
+    """
+    started = time.perf_counter()
+    composed = _plain(cfg)
+    ev, pol, checkpoint = eval_settings(composed)
+    policy: Policy
+    if pol.name in LEARNED:
+        policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device)  # type: ignore[arg-type]
+        stored = ckpt["config"]
+        train_seed = stored.get("seed")
+        if train_seed is not None and train_seed == ev.seed:
+            raise ValueError(
+                f"config key 'eval.seed' ({ev.seed}) equals the training seed of {checkpoint}; "
+                f"evaluate on worlds the model has not trained on"
+            )
+        resolved = merge_env_config(composed, stored, list(overrides))
+    else:
+        policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
+    resolved["seed"] = ev.seed
+    settings = env_settings(resolved)
+    if ckpt is not None and tuple(ckpt["obs_shape"]) != _obs_shape(settings):
+        raise ValueError(
+            f"config key 'checkpoint': {checkpoint} expects observations of shape "
+            f"{tuple(ckpt['obs_shape'])}, but fov.size={settings.fov.size}, "
+            f"fov.stack={settings.fov.stack} give {_obs_shape(settings)}"
+        )
+    out_dir = Path(output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    records, traces, seconds = [], [], 0.0
+    bar = tqdm(total=ev.episodes, desc=f"eval {pol.name}", unit="ep", disable=not ev.progress, leave=False)
+    first = 0
+    for c, size in enumerate(_chunks(ev.episodes, ev.pool_size)):
+        seed = ev.seed + c
+        chunk = dataclasses.replace(
+            settings, map=dataclasses.replace(settings.map, pool_size=size, pool_reuse=1), seed=seed
+        )
+        env = GridNavEnv(chunk, num_envs=min(ev.num_envs, size), device=ev.device)
+        res: RunResult = run_episodes(
+            env, policy, size, first_episode=first, seed=seed, record=ev.render, progress=bar
+        )
+        records += res.records
+        traces += res.traces
+        seconds += res.policy_seconds
+        first += size
+        del env
+    bar.close()
+
+    metrics = summarize(records, seconds)
+    result: dict[str, Any] = {
+        "policy": pol.name,
+        "checkpoint": checkpoint,
+        **metrics,
+        "wall_seconds": time.perf_counter() - started,
+        "config": resolved,
+    }
+    (out_dir / "eval.json").write_text(json.dumps(result, indent=2))
+    write_episodes_csv(records, out_dir / "episodes.csv")
+    if traces:
+        render_dir = out_dir / "renders"
+        render_dir.mkdir(exist_ok=True)
+        for episode, trace in enumerate(traces):  # traces are episodes 0 .. eval.render - 1
+            stem = render_dir / f"episode_{episode:04d}"
+            save_episode(
+                trace,
+                stem.with_suffix(".gif"),
+                stem.with_suffix(".png"),
+                fps=ev.fps,
+                trail=ev.trail,
+                cell_px=ev.cell_px,
+                max_frames=ev.max_frames,
+            )
+    if echo:
+        where = (
+            settings.map.path
+            if settings.map.kind == "movingai"
+            else f"random {settings.map.height}x{settings.map.width}"
+        )
+        print(
+            format_table(
+                metrics, title=f"policy={pol.name}  map={where}  env={settings.env.name}  -> {out_dir}"
+            )
+        )
+    return result
+
+
+__all__ = ["EvalSettings", "build_policy", "evaluate", "load_learned_policy"]

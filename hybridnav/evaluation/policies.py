@@ -1,0 +1,153 @@
+"""What drives the robot during evaluation: classical planners, a random walk and learned policies.
+
+Every policy sees the batched env (:class:`~hybridnav.env.GridNavEnv`) and its latest output
+tensordict and returns one action id per env, (N,) int64 (0 up, 1 down, 2 left, 3 right, 4 idle).
+Classical policies read the env's state (robot ``pos``, ``goal``, the world's map and guidance, the
+moving obstacles' cells); learned ones read only ``"observation"``, as in training.
+
+* :class:`AStarFollower` (``policy=astar``) walks the static A* guidance P_g and ignores moving obstacles.
+* :class:`AStarReplan` (``policy=astar_replan``), the classical peer of the learned planner: every
+  step it replans A* from the robot to the goal with the moving obstacles inside the field of view
+  treated as blocked, and idles when no path exists.
+* :class:`RandomPolicy` (``policy=random``) draws uniform actions from its own seeded generator.
+* :class:`LearnedPolicy` (``policy=ppo`` / ``policy=dqn``) runs a checkpoint's greedy actor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
+from hybridnav.planning.astar import astar
+
+CLASSICAL = ("astar", "astar_replan", "random")
+LEARNED = ("ppo", "dqn")
+POLICIES = CLASSICAL + LEARNED
+
+# (d_row + 1, d_col + 1) -> action id; moves that are not single steps map to -1.
+_ACTION_OF = torch.full((3, 3), -1, dtype=torch.int64)
+for _a, (_dr, _dc) in enumerate(MOVES):
+    _ACTION_OF[_dr + 1, _dc + 1] = _a
+
+
+def step_action(src: torch.Tensor, dst: torch.Tensor, width: int) -> torch.Tensor:
+    """Action ids (n,) moving from flat cells ``src`` (n,) to neighbouring flat cells ``dst`` (n,)."""
+    dr = dst // width - src // width
+    dc = dst % width - src % width
+    if bool(((dr.abs() + dc.abs()) > 1).any()):
+        raise ValueError("step_action: destination is not a 4-neighbour of the source")
+    return _ACTION_OF.to(src.device)[dr + 1, dc + 1]
+
+
+class Policy:
+    """Base class: ``reset`` at the start of episodes, ``act`` every step."""
+
+    name = "policy"
+
+    def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
+        """Envs ``env_ids`` (n,) long just started a new episode."""
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        """Actions (N,) int64 for every env; only envs with ``active`` (N,) bool need a real decision."""
+        raise NotImplementedError
+
+
+class AStarFollower(Policy):
+    """Follow the static A* guidance of the current world, blind to moving obstacles.
+
+    The robot stands on guidance cell ``env.progress`` (it never leaves the path: a collision either
+    ends the episode or leaves it where it was) and steps to cell ``progress + 1``; on the goal it idles.
+    """
+
+    name = "astar"
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        w = env.worlds
+        path = w.path[env.world_id]  # (N, L) flat cells
+        last = w.path_len[env.world_id]  # (N,)
+        here = env.robot_cell()
+        prog = env.progress
+        on_path = path.gather(1, prog.unsqueeze(1)).squeeze(1) == here
+        if not bool(on_path[active].all()):
+            raise RuntimeError("astar follower: the robot left its guidance path (env contract changed?)")
+        nxt = path.gather(1, torch.minimum(prog + 1, last).unsqueeze(1)).squeeze(1)
+        action = step_action(here, nxt, env.width)
+        return torch.where(active, action, torch.full_like(action, IDLE))
+
+
+class AStarReplan(Policy):
+    """Replan A* every step with the moving obstacles inside the field of view as static obstacles.
+
+    Obstacles outside the S x S field of view are unknown to the robot, as for the learned policy.
+    When the goal is cut off (by visible obstacles) the robot idles and replans next step.
+    """
+
+    name = "astar_replan"
+
+    def __init__(self) -> None:
+        self._maps: dict[int, np.ndarray] = {}
+
+    def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
+        blocked = env.worlds.blocked[env.world_id[env_ids]].cpu().numpy()
+        for j, i in enumerate(env_ids.tolist()):
+            self._maps[i] = blocked[j]
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        n, width, half = env.num_envs, env.width, env.half
+        pos = env.pos.cpu().numpy()  # (N, 2)
+        goal = env.goal.cpu().numpy()  # (N,)
+        cells = env.obstacles.cell.cpu().numpy()  # (N, K)
+        o_r, o_c = cells // width, cells % width
+        visible = (np.abs(o_r - pos[:, :1]) <= half) & (np.abs(o_c - pos[:, 1:]) <= half)  # (N, K)
+        actions = np.full(n, IDLE, dtype=np.int64)
+        for i in np.flatnonzero(active.cpu().numpy()):
+            grid = self._maps[i].copy()
+            grid[o_r[i, visible[i]], o_c[i, visible[i]]] = True
+            g = divmod(int(goal[i]), width)
+            start = (int(pos[i, 0]), int(pos[i, 1]))
+            grid[start] = False  # obstacles never share the robot's cell; keep A*'s input valid
+            if grid[g] or start == g:
+                continue
+            route = astar(grid, start, g)
+            if route is None:
+                continue
+            dr, dc = route[1][0] - start[0], route[1][1] - start[1]
+            actions[i] = MOVES.index((dr, dc))
+        return torch.as_tensor(actions, device=env.device)
+
+
+class RandomPolicy(Policy):
+    """Uniform random actions from a generator seeded once (reproducible for a seed and batch size)."""
+
+    name = "random"
+
+    def __init__(self, seed: int, device: torch.device | str = "cpu") -> None:
+        self.generator = torch.Generator(device=device)
+        self.generator.manual_seed(seed)
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        return torch.randint(0, len(MOVES), (env.num_envs,), generator=self.generator, device=env.device)
+
+
+class LearnedPolicy(Policy):
+    """A trained actor (TensorDictModule reading ``"observation"``, writing ``"action"``), greedy."""
+
+    def __init__(self, module: torch.nn.Module, name: str) -> None:
+        self.module = module
+        self.name = name
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = self.module(td.select("observation").clone())
+        action = out.get("action")
+        if action.shape == (env.num_envs, len(MOVES)):  # one-hot actions
+            action = action.argmax(-1)
+        if action.shape != (env.num_envs,):
+            raise RuntimeError(
+                f"policy '{self.name}' wrote an action of shape {tuple(action.shape)}, "
+                f"expected ({env.num_envs},) ids or ({env.num_envs}, {len(MOVES)}) one-hot"
+            )
+        return action.to(torch.int64)

@@ -1,0 +1,177 @@
+"""Compare evaluations: several ``eval.json`` files -> a markdown table and a bar chart (PNG).
+
+Usage::
+
+    python -m hybridnav.evaluation.report multirun/eval/2026-01-01/12-00-00 --out comparison
+
+Each argument is an ``eval.json`` file or a folder searched recursively for them (a Hydra multirun
+folder). Writes ``<out>.md`` and ``<out>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+RATES = ("success_rate", "collision_rate", "timeout_rate")
+COLUMNS = (
+    ("success_rate", "success"),
+    ("collision_rate", "collision"),
+    ("timeout_rate", "timeout"),
+    ("average_reward", "avg reward"),
+    ("moving_cost", "moving cost"),
+    ("detour_percentage", "detour %"),
+    ("ms_per_step", "ms/step"),
+    ("episodes", "episodes"),
+)
+
+
+def find_results(paths: Sequence[str | Path]) -> list[Path]:
+    """``eval.json`` files named by ``paths`` (files, or folders searched recursively), sorted.
+
+    Raises:
+        FileNotFoundError: a path does not exist, or a folder holds no ``eval.json``.
+    """
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_file():
+            found.append(p)
+        elif p.is_dir():
+            hits = sorted(p.rglob("eval.json"))
+            if not hits:
+                raise FileNotFoundError(f"no eval.json under {p}")
+            found += hits
+        else:
+            raise FileNotFoundError(f"no such eval.json or folder: {p}")
+    return found
+
+
+def load_results(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """The parsed ``eval.json`` files, each with its ``path`` and a short ``label`` added."""
+    out = []
+    for path in find_results(paths):
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path} is not valid JSON: {err}") from err
+        missing = [k for k, _ in COLUMNS if k not in data]
+        if missing or "policy" not in data:
+            raise ValueError(f"{path} is not an eval.json of eval.py (missing {missing or ['policy']})")
+        data["path"] = str(path)
+        data["label"] = label_of(data)
+        out.append(data)
+    return out
+
+
+def label_of(result: dict[str, Any]) -> str:
+    """``policy`` plus, for learned ones, the checkpoint's file name."""
+    label = str(result["policy"])
+    if result.get("checkpoint"):
+        label += f" ({Path(result['checkpoint']).stem})"
+    return label
+
+
+def _cell(key: str, result: dict[str, Any]) -> str:
+    value = result.get(key)
+    if value is None:
+        return "n/a"
+    if key in RATES:
+        lo, hi = result[f"{key}_ci95"]
+        return f"{100 * value:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+    if key == "episodes":
+        return str(value)
+    if key == "ms_per_step":
+        return f"{value:.3f}"
+    return f"{value:.2f}"
+
+
+def _setting(result: dict[str, Any]) -> str:
+    cfg = result.get("config", {})
+    m, e = cfg.get("map", {}), cfg.get("env", {})
+    where = (
+        Path(m["path"]).stem if m.get("kind") == "movingai" else f"random {m.get('height')}x{m.get('width')}"
+    )
+    return f"{where}, {e.get('name', '?')}"
+
+
+def markdown_table(results: Sequence[dict[str, Any]]) -> str:
+    """One row per evaluation; rates with their 95 % Wilson intervals in brackets."""
+    head = ["policy", "map, env"] + [name for _, name in COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        cells = [r["label"], _setting(r)] + [_cell(k, r) for k, _ in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def bar_chart(results: Sequence[dict[str, Any]], path: str | Path, title: str = "") -> None:
+    """Grouped bars of success / collision / timeout rate (with 95 % CIs) and average reward."""
+    labels = [r["label"] for r in results]
+    n = len(results)
+    fig, (ax_rate, ax_rew) = plt.subplots(
+        1, 2, figsize=(max(7.0, 1.6 * n + 5.0), 3.8), gridspec_kw={"width_ratios": [2.2, 1]}
+    )
+    width = 0.8 / len(RATES)
+    colours = {"success_rate": "#2a9d4a", "collision_rate": "#d62728", "timeout_rate": "#7f7f7f"}
+    for j, key in enumerate(RATES):
+        xs = [i + (j - 1) * width for i in range(n)]
+        vals = [100 * r[key] for r in results]
+        err = [
+            [max(0.0, 100 * (r[key] - r[f"{key}_ci95"][0])) for r in results],
+            [max(0.0, 100 * (r[f"{key}_ci95"][1] - r[key])) for r in results],
+        ]
+        ax_rate.bar(xs, vals, width, yerr=err, capsize=3, label=key.replace("_rate", ""), color=colours[key])
+    ax_rate.set_xticks(range(n), labels, rotation=15, ha="right")
+    ax_rate.set_ylabel("% of episodes")
+    ax_rate.set_ylim(0, 118)
+    ax_rate.set_yticks(range(0, 101, 20))
+    ax_rate.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
+    ax_rate.set_title("outcomes (95% Wilson CI)")
+    rew = [r["average_reward"] for r in results]
+    rew_err = [
+        [max(0.0, r["average_reward"] - r["average_reward_ci95"][0]) for r in results],
+        [max(0.0, r["average_reward_ci95"][1] - r["average_reward"]) for r in results],
+    ]
+    ax_rew.bar(range(n), rew, 0.6, yerr=rew_err, capsize=3, color="#1f77b4")
+    ax_rew.axhline(0, color="black", linewidth=0.6)
+    ax_rew.set_xticks(range(n), labels, rotation=15, ha="right")
+    ax_rew.set_title("average reward")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(paths: Sequence[str | Path], out: str | Path, title: str = "") -> tuple[Path, Path]:
+    """Write ``<out>.md`` and ``<out>.png`` comparing the evaluations found in ``paths``."""
+    results = load_results(paths)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    md, png = out.with_suffix(".md"), out.with_suffix(".png")
+    md.write_text(markdown_table(results))
+    bar_chart(results, png, title=title)
+    return md, png
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", help="eval.json files or folders holding them")
+    parser.add_argument("--out", default="comparison", help="output stem: writes OUT.md and OUT.png")
+    parser.add_argument("--title", default="", help="chart title")
+    args = parser.parse_args(argv)
+    md, png = write_report(args.paths, args.out, args.title)
+    print(md.read_text())
+    print(f"wrote {md} and {png}")
+
+
+if __name__ == "__main__":
+    main()
