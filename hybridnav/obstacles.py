@@ -29,6 +29,19 @@ class ObstacleState:
     cell: torch.Tensor  # (N, K) long, flat cell = routes[index]
 
 
+def contested(target: torch.Tensor) -> torch.Tensor:
+    """(N, K) bool: True where a lower-indexed obstacle claims the same cell ``target`` (N, K)."""
+    k = target.shape[1]
+    order = torch.arange(k, device=target.device)
+    key, perm = (target * k + order).sort(dim=1)  # equal cells adjacent, lower index first
+    cell_sorted = key // k
+    loses = torch.zeros_like(target, dtype=torch.bool)
+    loses[:, 1:] = cell_sorted[:, 1:] == cell_sorted[:, :-1]
+    out = torch.empty_like(loses)
+    out.scatter_(1, perm, loses)
+    return out
+
+
 def step_obstacles(
     routes: torch.Tensor,
     route_len: torch.Tensor,
@@ -36,36 +49,33 @@ def step_obstacles(
     robot_claims: torch.Tensor,
     uniform: torch.Tensor,
     p_wait: float,
+    num_cells: int,
 ) -> tuple[ObstacleState, torch.Tensor, torch.Tensor]:
     """Advance every obstacle by one step.
 
     Args:
-        routes: (N, K, R) long flat cells of each route.
+        routes: (N, K, R) integer flat cells of each route.
         route_len: (N, K) long number of cells per route (>= 2).
         state: the obstacles now.
         robot_claims: (N, C) long flat cells the robot holds this step (C >= 1); obstacles keep out.
         uniform: (N, K) float in [0, 1), one draw per obstacle for the wait-or-reverse choice.
         p_wait: probability that a blocked obstacle waits.
+        num_cells: H * W.
 
     Returns:
         (new state, blocked (N, K) bool, waited (N, K) bool).
     """
     idx, direction, cell = state.index, state.direction, state.cell
     # Turn around at the ends of the route (not a conflict).
-    at_end = idx + direction >= route_len
-    at_start = idx + direction < 0
-    direction = torch.where(at_end, -torch.ones_like(direction), direction)
-    direction = torch.where(at_start, torch.ones_like(direction), direction)
+    step = idx + direction
+    direction = torch.where(step >= route_len, -1, torch.where(step < 0, 1, direction))
     next_idx = idx + direction
-    target = routes.gather(2, next_idx.unsqueeze(2)).squeeze(2)  # (N, K)
+    target = routes.gather(2, next_idx.unsqueeze(2)).squeeze(2).to(torch.int64)  # (N, K)
 
-    k = cell.shape[1]
-    occupied = (target.unsqueeze(2) == cell.unsqueeze(1)).any(2)  # someone stands there now
-    by_robot = (target.unsqueeze(2) == robot_claims.unsqueeze(1)).any(2)
-    same = target.unsqueeze(2) == target.unsqueeze(1)  # (N, K, K): [i, j] i and j claim one cell
-    lower = torch.ones(k, k, dtype=torch.bool, device=cell.device).tril(-1)  # j < i
-    contested = (same & lower).any(2)
-    blocked = occupied | by_robot | contested
+    grid = torch.zeros(cell.shape[0], num_cells, dtype=torch.bool, device=cell.device)
+    grid.scatter_(1, robot_claims, True)  # robot's cells are taken
+    grid.scatter_(1, cell, True)  # so are the obstacles' current cells
+    blocked = grid.gather(1, target) | contested(target)
 
     waited = blocked & (uniform < p_wait)
     reversed_ = blocked & ~waited

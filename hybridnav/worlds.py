@@ -9,12 +9,12 @@ All draws use the ``torch.Generator`` passed in; nothing touches global RNG stat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
-from hybridnav.planning.batched import bfs_waves, descend, unpack, wave_distance
+from hybridnav.planning.batched import bfs_to_targets, bfs_waves, descend, pack, unpack
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -45,13 +45,32 @@ class Worlds:
         out = torch.full((p, h * w), -1, dtype=torch.int64, device=self.blocked.device)
         steps = torch.arange(self.path.shape[1], device=self.blocked.device).expand(p, -1)
         valid = steps <= self.path_len.unsqueeze(1)
-        # write in reverse so that padded goal repeats cannot overwrite the goal's true index
-        out.scatter_(
-            1,
-            torch.where(valid, self.path, self.goal.unsqueeze(1)),
-            torch.where(valid, steps, self.path_len.unsqueeze(1)),
-        )
+        # padding repeats the goal: write it with the goal's own index so duplicates agree
+        cells = torch.where(valid, self.path, self.goal.unsqueeze(1))
+        out.scatter_(1, cells, torch.where(valid, steps, self.path_len.unsqueeze(1)))
         return out
+
+    def to(self, device: torch.device | str) -> Worlds:
+        return Worlds(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+    def take(self, idx: torch.Tensor) -> Worlds:
+        """The worlds at pool indices ``idx`` (n,) long, as a new pool."""
+        return Worlds(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    @staticmethod
+    def cat(a: Worlds, b: Worlds) -> Worlds:
+        """Concatenate two pools on the same grid size (paths and routes padded)."""
+        lp = max(a.path.shape[1], b.path.shape[1])
+        lr = max(a.routes.shape[2], b.routes.shape[2])
+        return Worlds(
+            blocked=torch.cat([a.blocked, b.blocked]),
+            start=torch.cat([a.start, b.start]),
+            goal=torch.cat([a.goal, b.goal]),
+            path=torch.cat([_pad_to(a.path, lp), _pad_to(b.path, lp)]),
+            path_len=torch.cat([a.path_len, b.path_len]),
+            routes=torch.cat([_pad_to(a.routes, lr), _pad_to(b.routes, lr)]),
+            route_len=torch.cat([a.route_len, b.route_len]),
+        )
 
 
 def random_maps(
@@ -147,14 +166,14 @@ def generate_worlds(
     ob_goal = cells[:, 1 + num_obstacles :]
 
     free = ~blocked
+    free_w = pack(free)  # (P, H, Wd) packed once, shared by the robot's and the obstacles' searches
     # Robot guidance, chunked to bound the memory of the stored waves.
     per_problem = height * ((width + 62) // 63) * 8 * (height + width) * 2
     chunk = max(1, chunk_cells * 8 // max(per_problem, 1))
     paths, lens = [], []
     for i in range(0, count, chunk):
         sl = slice(i, i + chunk)
-        waves, _ = bfs_waves(free[sl], goal[sl], targets=start[sl])
-        dist = wave_distance(waves, start[sl], width)
+        waves, dist = bfs_to_targets(free_w[sl], goal[sl], start[sl], width=width)
         paths.append(descend(waves, start[sl], dist, width))
         lens.append(dist)
     path_len = torch.cat(lens)
@@ -164,13 +183,12 @@ def generate_worlds(
     k = num_obstacles
     if k:
         m = count * k
-        of = free.unsqueeze(1).expand(count, k, height, width).reshape(m, height, width)
+        of = free_w.unsqueeze(1).expand(count, k, *free_w.shape[1:]).reshape(m, *free_w.shape[1:])
         os_, og = ob_start.reshape(m), ob_goal.reshape(m)
         r_paths, r_lens = [], []
         for i in range(0, m, chunk):
             sl = slice(i, i + chunk)
-            waves, _ = bfs_waves(of[sl], og[sl], targets=os_[sl])
-            dist = wave_distance(waves, os_[sl], width)
+            waves, dist = bfs_to_targets(of[sl], og[sl], os_[sl], width=width)
             r_paths.append(descend(waves, os_[sl], dist, width))
             r_lens.append(dist + 1)
         rmax = max(p.shape[1] for p in r_paths)
@@ -187,4 +205,55 @@ def generate_worlds(
         path_len=path_len,
         routes=routes,
         route_len=route_len,
+    )
+
+
+def make_world(
+    blocked: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    routes: list[list[tuple[int, int]]] | tuple = (),
+    path: list[tuple[int, int]] | None = None,
+) -> Worlds:
+    """One hand-built world (P = 1): a map, the robot's start and goal, and obstacle routes.
+
+    The guidance is ``path`` if given, else the A* path. Each route is a list of 4-adjacent free
+    (row, col) cells, at least two; its obstacle starts on the first cell. Raises ``ValueError`` for
+    an unsolvable start/goal or a broken route.
+    """
+    from hybridnav.planning.astar import astar
+
+    grid = np.asarray(blocked, dtype=bool)
+    h, w = grid.shape
+    if path is None:
+        path = astar(grid, start, goal)
+        if path is None:
+            raise ValueError(f"no path from start {start} to goal {goal}")
+    for name, cells in [("guidance", path), *[(f"route {i}", r) for i, r in enumerate(routes)]]:
+        if len(cells) < (1 if name == "guidance" else 2):
+            raise ValueError(f"{name} is too short: {cells}")
+        for (r0, c0), (r1, c1) in zip(cells[:-1], cells[1:], strict=True):
+            if abs(r0 - r1) + abs(c0 - c1) != 1:
+                raise ValueError(f"{name}: cells {(r0, c0)} and {(r1, c1)} are not 4-adjacent")
+        for r, c in cells:
+            if not (0 <= r < h and 0 <= c < w) or grid[r, c]:
+                raise ValueError(f"{name}: cell {(r, c)} is outside the map or blocked")
+
+    def flat(cells):
+        return torch.tensor([r * w + c for r, c in cells], dtype=torch.int64)
+
+    rmax = max((len(r) for r in routes), default=2)
+    route_t = (
+        torch.stack([_pad_to(flat(r), rmax) for r in routes])
+        if routes
+        else torch.zeros(0, 2, dtype=torch.int64)
+    )
+    return Worlds(
+        blocked=torch.as_tensor(grid).unsqueeze(0),
+        start=torch.tensor([start[0] * w + start[1]]),
+        goal=torch.tensor([goal[0] * w + goal[1]]),
+        path=flat(path).unsqueeze(0),
+        path_len=torch.tensor([len(path) - 1]),
+        routes=route_t.unsqueeze(0),
+        route_len=torch.tensor([[len(r) for r in routes]], dtype=torch.int64).view(1, len(routes)),
     )

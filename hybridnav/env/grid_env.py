@@ -73,7 +73,13 @@ class GridNavEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, settings: WorldSettings, num_envs: int = 1, device: torch.device | str = "cpu"):
+    def __init__(
+        self,
+        settings: WorldSettings,
+        num_envs: int = 1,
+        device: torch.device | str = "cpu",
+        worlds: Worlds | None = None,
+    ):
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         device = torch.device(device)
@@ -83,23 +89,31 @@ class GridNavEnv(EnvBase):
         self.settings = settings
         s = settings
         self.num_envs = num_envs
-        if s.map.kind == "movingai":
+        # Given worlds form a fixed pool (hand-built scenarios, tests, evaluation sets).
+        self._given = worlds.to(device) if worlds is not None else None
+        self.fixed_map = None
+        if worlds is not None:
+            self.height, self.width = worlds.blocked.shape[1:]
+        elif s.map.kind == "movingai":
             self.fixed_map = load_movingai(s.map.path)
             self.height, self.width = self.fixed_map.shape
         else:
-            self.fixed_map = None
             self.height, self.width = s.map.height, s.map.width
         h, w = self.height, self.width
-        self.num_obstacles = int(round(s.env.dynamic_density * h * w))
+        if worlds is not None:
+            self.num_obstacles = worlds.num_obstacles
+        else:
+            self.num_obstacles = int(round(s.env.dynamic_density * h * w))
         self.max_steps = s.env.max_steps if s.env.max_steps is not None else h * w
         self.fov = s.fov.size
         self.half = self.fov // 2
         self.hp, self.wp = h + 2 * self.half, w + 2 * self.half
-        free_cells = (
-            int((~self.fixed_map).sum())
-            if self.fixed_map is not None
-            else h * w - int(round(s.map.static_density * h * w))
-        )
+        if worlds is not None:
+            free_cells = h * w
+        elif self.fixed_map is not None:
+            free_cells = int((~self.fixed_map).sum())
+        else:
+            free_cells = h * w - int(round(s.map.static_density * h * w))
         need = 2 + 2 * self.num_obstacles
         if free_cells < need:
             where = f"map file {s.map.path}" if self.fixed_map is not None else f"map {h}x{w}"
@@ -112,6 +126,8 @@ class GridNavEnv(EnvBase):
         dr = torch.arange(self.fov, device=device)
         self._win = (dr.view(-1, 1) * self.wp + dr.view(1, -1)).reshape(-1)
         self._moves = torch.tensor(MOVES, dtype=torch.int64, device=device)
+        lut = (FREE, PATH_DONE, PATH_AHEAD, GOAL) if s.guidance.observe else (FREE, FREE, FREE, GOAL)
+        self._guide_lut = torch.tensor(lut, dtype=torch.float32, device=device)
         self._make_specs()
         self.rng = torch.Generator(device=device)
         self._seed_value = s.seed
@@ -142,48 +158,56 @@ class GridNavEnv(EnvBase):
         )
 
     def _new_pool(self) -> None:
+        """Generate a fresh pool of worlds; running episodes keep theirs (appended to the pool)."""
         s = self.settings
-        self.worlds: Worlds = generate_worlds(
-            s.map.pool_size,
-            self.num_obstacles,
-            self.rng,
-            height=self.height,
-            width=self.width,
-            density=s.map.static_density if self.fixed_map is None else 0.0,
-            fixed_map=self.fixed_map,
-            device=self.device,
-        )
-        w = self.worlds
-        h, hw = self.half, self.height * self.width
-        p = w.size
+        if self._given is not None:
+            if hasattr(self, "_queue"):  # a fixed pool: play it again, in order
+                self._queue_pos = 0
+                return
+            fresh = self._given
+        else:
+            fresh = generate_worlds(
+                s.map.pool_size,
+                self.num_obstacles,
+                self.rng,
+                height=self.height,
+                width=self.width,
+                density=s.map.static_density if self.fixed_map is None else 0.0,
+                fixed_map=self.fixed_map,
+                device=self.device,
+            )
+        running = hasattr(self, "world_id")
+        self.worlds: Worlds = Worlds.cat(fresh, self.worlds.take(self.world_id)) if running else fresh
+        w, h, p = self.worlds, self.half, self.worlds.size
+        cell_dtype = torch.int16 if self.height * self.width < 2**15 else torch.int32
         static = torch.ones(p, self.hp, self.wp, dtype=torch.uint8, device=self.device)
         static[:, h : h + self.height, h : h + self.width] = w.blocked.to(torch.uint8)
-        self._pool_static = static.view(p, -1)
-        pidx = torch.full((p, self.hp, self.wp), -1, dtype=torch.int32, device=self.device)
-        pidx[:, h : h + self.height, h : h + self.width] = (
-            w.path_index().view(p, self.height, self.width).to(torch.int32)
-        )
-        self._pool_path = pidx.view(p, -1)
-        del hw
-        reuse = s.map.pool_reuse
-        order = torch.cat([torch.randperm(p, generator=self.rng, device=self.device) for _ in range(reuse)])
-        self._queue = order
+        self._static_flat = static.view(-1)  # (P * Hp * Wp,) 1 = static obstacle or outside
+        pidx = torch.full((p, self.hp, self.wp), -1, dtype=cell_dtype, device=self.device)
+        pidx[:, h : h + self.height, h : h + self.width] = w.path_index().view(p, self.height, self.width)
+        self._path_flat = pidx.view(-1)  # (P * Hp * Wp,) guidance index, -1 off the path
+        self._routes = w.routes.to(cell_dtype)  # (P, K, R)
+        if running:  # episodes in flight now point at their copies at the end of the pool
+            self.world_id = torch.arange(self.num_envs, device=self.device) + fresh.size
+        if self._given is not None:  # hand-given worlds play in order
+            self._queue = torch.arange(fresh.size, device=self.device)
+        else:  # each world pool_reuse times, in seeded random order
+            order = [
+                torch.randperm(fresh.size, generator=self.rng, device=self.device)
+                for _ in range(s.map.pool_reuse)
+            ]
+            self._queue = torch.cat(order)
         self._queue_pos = 0
         self.pool_generation = getattr(self, "pool_generation", -1) + 1
 
     def _alloc_state(self) -> None:
-        n, dev = self.num_envs, self.device
-        k, r = self.num_obstacles, max(self.worlds.routes.shape[2], 2)
-        self.world_id = torch.zeros(n, dtype=torch.int64, device=dev)
-        self.static = torch.ones(n, self.hp * self.wp, dtype=torch.uint8, device=dev)
-        self.path_grid = torch.full((n, self.hp * self.wp), -1, dtype=torch.int32, device=dev)
+        n, k, dev = self.num_envs, self.num_obstacles, self.device
+        self.world_id = torch.zeros(n, dtype=torch.int64, device=dev)  # index into self.worlds
         self.pos = torch.zeros(n, 2, dtype=torch.int64, device=dev)  # (row, col)
         self.goal = torch.zeros(n, dtype=torch.int64, device=dev)  # flat cell
-        self.path_len = torch.ones(n, dtype=torch.int64, device=dev)
-        self.progress = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.path_len = torch.ones(n, dtype=torch.int64, device=dev)  # moves on the guidance
+        self.progress = torch.zeros(n, dtype=torch.int64, device=dev)  # highest guidance index reached
         self.steps = torch.zeros(n, dtype=torch.int64, device=dev)
-        self.routes = torch.zeros(n, k, r, dtype=torch.int64, device=dev)
-        self.route_len = torch.full((n, k), 2, dtype=torch.int64, device=dev)
         self.obstacles = ObstacleState(
             index=torch.zeros(n, k, dtype=torch.int64, device=dev),
             direction=torch.ones(n, k, dtype=torch.int64, device=dev),
@@ -208,52 +232,53 @@ class GridNavEnv(EnvBase):
         """Start fresh episodes in envs ``env_ids`` on pool worlds ``pool_ids`` (both (n,) long)."""
         w = self.worlds
         self.world_id[env_ids] = pool_ids
-        self.static[env_ids] = self._pool_static[pool_ids]
-        self.path_grid[env_ids] = self._pool_path[pool_ids]
         start = w.start[pool_ids]
         self.pos[env_ids] = torch.stack([start // self.width, start % self.width], 1)
         self.goal[env_ids] = w.goal[pool_ids]
         self.path_len[env_ids] = w.path_len[pool_ids]
         self.progress[env_ids] = 0
         self.steps[env_ids] = 0
-        routes = w.routes[pool_ids]
-        if routes.shape[2] > self.routes.shape[2]:  # a new pool with longer routes: grow the buffer
-            pad = routes.shape[2] - self.routes.shape[2]
-            self.routes = torch.cat([self.routes, self.routes[..., -1:].expand(-1, -1, pad)], 2)
-        elif routes.shape[2] < self.routes.shape[2]:
-            pad = self.routes.shape[2] - routes.shape[2]
-            routes = torch.cat([routes, routes[..., -1:].expand(-1, -1, pad)], 2)
-        self.routes[env_ids] = routes
-        self.route_len[env_ids] = w.route_len[pool_ids]
         self.obstacles.index[env_ids] = 0
         self.obstacles.direction[env_ids] = 1
-        self.obstacles.cell[env_ids] = routes[:, :, 0]
+        self.obstacles.cell[env_ids] = w.routes[pool_ids, :, 0]
 
     # ------------------------------------------------------------------ observation
-    def _frame(self) -> torch.Tensor:
-        """Current frame (N, 2, S, S) for every env."""
-        n, s, h = self.num_envs, self.fov, self.half
-        r, c = self.pos[:, 0], self.pos[:, 1]
-        idx = (r * self.wp + c).unsqueeze(1) + self._win  # top-left of window in padded coords
-        view = self.static.gather(1, idx).to(torch.float32) * STATIC  # (N, S*S)
+    def _cell_base(self, env_ids: torch.Tensor | None) -> torch.Tensor:
+        """Offset (n,) of each env's world in the flat padded pool arrays."""
+        wid = self.world_id if env_ids is None else self.world_id[env_ids]
+        return wid * (self.hp * self.wp)
+
+    def _padded(self, pos: torch.Tensor) -> torch.Tensor:
+        """Flat index (n,) inside a padded grid of cells ``pos`` (n, 2) (row, col)."""
+        return (pos[:, 0] + self.half) * self.wp + pos[:, 1] + self.half
+
+    def _frame(self, env_ids: torch.Tensor | None = None, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Current frame (n, 2, S, S) of envs ``env_ids`` (all when None), written into ``out``."""
+        pos = self.pos if env_ids is None else self.pos[env_ids]
+        cell = self.obstacles.cell if env_ids is None else self.obstacles.cell[env_ids]
+        progress = self.progress if env_ids is None else self.progress[env_ids]
+        path_len = self.path_len if env_ids is None else self.path_len[env_ids]
+        n, s, h = pos.shape[0], self.fov, self.half
+        if out is None:
+            out = torch.empty(n, 2, s, s, device=self.device)
+        r, c = pos[:, 0], pos[:, 1]
+        # window top-left in padded coordinates is the robot cell itself
+        idx = ((self._cell_base(env_ids) + r * self.wp + c).unsqueeze(1) + self._win).view(-1)  # (n*S*S,)
+        view = out[:, 0]
+        view.copy_(self._static_flat.index_select(0, idx).view(n, s, s))  # 1 static / outside, 0 free
         if self.num_obstacles:
-            cell = self.obstacles.cell
             orow = cell // self.width - r.unsqueeze(1) + h
             ocol = cell % self.width - c.unsqueeze(1) + h
             inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s)
-            slot = torch.where(inside, orow * s + ocol, torch.full_like(orow, s * s))
-            occ = torch.zeros(n, s * s + 1, dtype=torch.float32, device=self.device)
-            occ.scatter_(1, slot, 1.0)
-            view = torch.where(occ[:, : s * s] > 0, torch.full_like(view, MOVING), view)
-        g = self.path_grid.gather(1, idx).to(torch.int64)
-        goal = g == self.path_len.unsqueeze(1)
-        if self.settings.guidance.observe:
-            prog = self.progress.unsqueeze(1)
-            guide = torch.where(g > prog, PATH_AHEAD, torch.where(g >= 0, PATH_DONE, FREE))
-            guide = torch.where(goal, GOAL, guide).to(torch.float32)
-        else:
-            guide = goal.to(torch.float32) * GOAL
-        return torch.stack([view, guide], 1).view(n, 2, s, s)
+            slot = torch.where(inside, orow * s + ocol, s * s)
+            occ = torch.zeros(n, s * s + 1, dtype=torch.bool, device=self.device)
+            occ.scatter_(1, slot, True)
+            view.masked_fill_(occ[:, : s * s].view(n, s, s), MOVING)
+        g = self._path_flat.index_select(0, idx).view(n, s * s)  # guidance index, -1 off the path
+        # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end)
+        code = (g >= 0).to(torch.int64) + (g > progress.unsqueeze(1)) + (g == path_len.unsqueeze(1))
+        out[:, 1].copy_(self._guide_lut.index_select(0, code.view(-1)).view(n, s, s))
+        return out
 
     def _output(
         self, reward=None, terminated=None, truncated=None, success=None, collision=None
@@ -261,7 +286,7 @@ class GridNavEnv(EnvBase):
         n = self.num_envs
         false = torch.zeros(n, 1, dtype=torch.bool, device=self.device)
         out = {
-            "observation": self.frames.reshape(n, -1, self.fov, self.fov),
+            "observation": self.frames.view(n, -1, self.fov, self.fov),
             "success": false if success is None else success,
             "collision": false if collision is None else collision,
             "terminated": false if terminated is None else terminated,
@@ -277,66 +302,58 @@ class GridNavEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs)
-        if mask is None:
+        if mask is None or bool(mask.all()):
             env_ids = torch.arange(self.num_envs, device=self.device)
+            self.load_world(env_ids, self._draw(self.num_envs))
+            self.frames = self._frame().unsqueeze(1).repeat(1, self.settings.fov.stack, 1, 1, 1)
         else:
             env_ids = mask.nonzero().squeeze(1)
-        if env_ids.numel():
-            self.load_world(env_ids, self._draw(int(env_ids.numel())))
-            frame = self._frame()
-            stacked = frame.unsqueeze(1).expand_as(self.frames)
-            if mask is None:
-                self.frames = stacked.clone()
-            else:
-                self.frames = torch.where(mask.view(-1, 1, 1, 1, 1), stacked, self.frames)
+            if env_ids.numel():
+                self.load_world(env_ids, self._draw(int(env_ids.numel())))
+                frames = self.frames.clone()  # earlier outputs keep their own copy
+                frames[env_ids] = self._frame(env_ids).unsqueeze(1)
+                self.frames = frames
         return self._output()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         s = self.settings
         n, w = self.num_envs, self.width
         action = tensordict.get("action").reshape(n)
-        if action.dtype.is_floating_point:  # one-hot from some policies
+        if action.dtype.is_floating_point or action.dtype == torch.bool:
             raise ValueError(f"action must be integer ids in [0, 5), got dtype {action.dtype}")
         old = self.pos
         new = old + self._moves[action]  # (N, 2)
-        pad_idx = (new[:, 0] + self.half) * self.wp + new[:, 1] + self.half
-        hit_static = self.static.gather(1, pad_idx.unsqueeze(1)).squeeze(1).bool()
-        # Where the robot will be if nothing moving is in the way; obstacles keep out of it.
+        base = self._cell_base(None)
+        hit_static = self._static_flat.index_select(
+            0, base + self._padded(new)
+        ).bool()  # includes leaving the map
+        # The robot claims the cell it moves to (or keeps, after bumping into a wall); obstacles keep out.
         claim = torch.where(hit_static.unsqueeze(1), old, new)
         old_cell = old[:, 0] * w + old[:, 1]
         claim_cell = claim[:, 0] * w + claim[:, 1]
         if self.num_obstacles:
             prev_cells = self.obstacles.cell
             claims = claim_cell.unsqueeze(1)
-            if not s.env.collision_ends_episode:
+            if not s.env.collision_ends_episode:  # the robot may fall back to its cell
                 claims = torch.stack([claim_cell, old_cell], 1)
-            u = torch.rand(self.obstacles.cell.shape, generator=self.rng, device=self.device)
+            routes = self._routes[self.world_id]  # (N, K, R)
+            route_len = self.worlds.route_len[self.world_id]
+            u = torch.rand(prev_cells.shape, generator=self.rng, device=self.device)
             self.obstacles, _, _ = step_obstacles(
-                self.routes, self.route_len, self.obstacles, claims, u, s.env.p_wait
+                routes, route_len, self.obstacles, claims, u, s.env.p_wait, self.height * self.width
             )
             ob = self.obstacles.cell
             onto = (ob == claim_cell.unsqueeze(1)).any(1)
             swap = ((prev_cells == claim_cell.unsqueeze(1)) & (ob == old_cell.unsqueeze(1))).any(1)
-            hit_moving = onto | swap
+            hit_moving = (onto | swap) & ~hit_static
         else:
             hit_moving = torch.zeros_like(hit_static)
         collision = hit_static | hit_moving
         final = torch.where(collision.unsqueeze(1), old, new)
-        final_cell = final[:, 0] * w + final[:, 1]
-        at_goal = (final_cell == self.goal) & ~collision
+        at_goal = (final[:, 0] * w + final[:, 1] == self.goal) & ~collision
 
-        prev_index = (
-            self.path_grid.gather(1, ((old[:, 0] + self.half) * self.wp + old[:, 1] + self.half).unsqueeze(1))
-            .squeeze(1)
-            .to(torch.int64)
-        )
-        new_index = (
-            self.path_grid.gather(
-                1, ((final[:, 0] + self.half) * self.wp + final[:, 1] + self.half).unsqueeze(1)
-            )
-            .squeeze(1)
-            .to(torch.int64)
-        )
+        prev_index = self._path_flat.index_select(0, base + self._padded(old)).to(torch.int64)
+        new_index = self._path_flat.index_select(0, base + self._padded(final)).to(torch.int64)
         reward, self.progress = guidance_reward(
             prev_index, new_index, self.progress, collision, at_goal, s.reward, s.guidance.reward
         )
@@ -344,8 +361,10 @@ class GridNavEnv(EnvBase):
         self.steps = self.steps + 1
         terminated = at_goal | (collision & s.env.collision_ends_episode)
         truncated = (self.steps >= self.max_steps) & ~terminated
-        frame = self._frame()
-        self.frames = torch.cat([self.frames[:, 1:], frame.unsqueeze(1)], 1)
+        frames = torch.empty_like(self.frames)  # a new tensor: earlier outputs keep theirs
+        frames[:, :-1] = self.frames[:, 1:]
+        self._frame(out=frames[:, -1])
+        self.frames = frames
         return self._output(
             reward=reward.unsqueeze(1),
             terminated=terminated.unsqueeze(1),
@@ -358,7 +377,10 @@ class GridNavEnv(EnvBase):
         seed = int(seed) if seed is not None else 0
         self._seed_value = seed
         self.rng.manual_seed(seed)
+        if hasattr(self, "world_id"):
+            del self.world_id  # a reseeded pool starts from scratch
         self._new_pool()
+        self._alloc_state()
 
     # ------------------------------------------------------------------ helpers for users
     def robot_cell(self) -> torch.Tensor:
@@ -372,10 +394,14 @@ class GridNavEnv(EnvBase):
         return np.stack([cells // self.width, cells % self.width], 1)
 
 
-def make_env(cfg: Any, num_envs: int = 1, device: torch.device | str = "cpu") -> GridNavEnv:
+def make_env(
+    cfg: Any, num_envs: int = 1, device: torch.device | str = "cpu", worlds: Worlds | None = None
+) -> GridNavEnv:
     """Build the environment from the composed root config (``conf/config.yaml``).
 
-    ``cfg`` may be a Hydra/OmegaConf config or a :class:`~hybridnav.config.WorldSettings`.
+    ``cfg`` may be a Hydra/OmegaConf config or a :class:`~hybridnav.config.WorldSettings`. With
+    ``worlds`` the env plays exactly those worlds, in a seeded order, instead of generating a pool
+    (the ``map`` group is then ignored).
     """
     settings = cfg if isinstance(cfg, WorldSettings) else env_settings(cfg)
-    return GridNavEnv(settings, num_envs=num_envs, device=device)
+    return GridNavEnv(settings, num_envs=num_envs, device=device, worlds=worlds)

@@ -28,12 +28,13 @@ def pack(grid: torch.Tensor) -> torch.Tensor:
     """Pack a bool grid (M, H, W) into int64 words (M, H, Wd)."""
     m, h, w = grid.shape
     wd = num_words(w)
-    padded = torch.zeros(m, h, wd * BITS, dtype=torch.int64, device=grid.device)
-    padded[..., :w] = grid.to(torch.int64)
-    weights = torch.ones(BITS, dtype=torch.int64, device=grid.device) << torch.arange(
-        BITS, dtype=torch.int64, device=grid.device
-    )
-    return (padded.view(m, h, wd, BITS) * weights).sum(-1)
+    out = torch.zeros(m, h, wd, dtype=torch.int64, device=grid.device)
+    bits = grid.to(torch.int64)
+    for j in range(wd):  # one pass per word: shift each cell to its bit and OR them together
+        cols = bits[..., j * BITS : (j + 1) * BITS]
+        shifts = torch.arange(cols.shape[-1], dtype=torch.int64, device=grid.device)
+        out[..., j] = (cols << shifts).sum(-1)  # distinct bits, so the sum is an OR
+    return out
 
 
 def unpack(words: torch.Tensor, width: int) -> torch.Tensor:
@@ -64,16 +65,18 @@ def _bit_at(words: torch.Tensor, cell: torch.Tensor, width: int) -> torch.Tensor
     return ((w >> (c % BITS)) & 1).bool()
 
 
-def bfs_waves(
+def _bfs(
     free: torch.Tensor,
     source: torch.Tensor,
     targets: torch.Tensor | None = None,
     max_waves: int | None = None,
+    width: int | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Breadth-first waves from ``source`` on each grid.
 
     Args:
-        free: (M, H, W) bool, True where passable.
+        free: (M, H, W) bool, True where passable, or the same already packed, (M, H, Wd) int64
+            with ``width`` given.
         source: (M,) long flat cells (must be free).
         targets: optional (M,) long flat cells; the search stops once every target is reached
             (otherwise it runs until the frontier is empty everywhere).
@@ -84,8 +87,12 @@ def bfs_waves(
         reached: (M, H, Wd) int64, every cell reached (the source's connected component when the
             search ran to completion).
     """
-    m, h, w = free.shape
-    free_w = pack(free)
+    if free.dtype == torch.bool:
+        m, h, w = free.shape
+        free_w = pack(free)
+    else:
+        assert width is not None, "packed grids need their width"
+        (m, h, _), w, free_w = free.shape, width, free
     frontier = torch.zeros_like(free_w)
     r, c = source // w, source % w
     frontier.view(m, -1).scatter_(
@@ -95,15 +102,41 @@ def bfs_waves(
     reached = frontier.clone()
     waves = [frontier]
     limit = max_waves if max_waves is not None else h * w
-    for _ in range(limit):
-        if targets is not None and bool(_bit_at(reached, targets, w).all()):
+    target_dist = None
+    if targets is not None:
+        target_dist = torch.where(_bit_at(reached, targets, w), 0, -1)
+    for d in range(1, limit + 1):
+        if target_dist is not None and bool((target_dist >= 0).all()):
             break
         frontier = _dilate(frontier) & free_w & ~reached
         if not bool(frontier.any()):
             break
         reached |= frontier
         waves.append(frontier)
-    return torch.stack(waves), reached
+        if target_dist is not None:
+            target_dist = torch.where((target_dist < 0) & _bit_at(frontier, targets, w), d, target_dist)
+    return torch.stack(waves), reached, target_dist
+
+
+def bfs_waves(
+    free: torch.Tensor,
+    source: torch.Tensor,
+    targets: torch.Tensor | None = None,
+    max_waves: int | None = None,
+    width: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Breadth-first waves and reached set; see :func:`_bfs`."""
+    waves, reached, _ = _bfs(free, source, targets, max_waves, width)
+    return waves, reached
+
+
+def bfs_to_targets(
+    free: torch.Tensor, source: torch.Tensor, targets: torch.Tensor, width: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Waves from ``source`` until every target is reached, and each target's distance (M,), -1 if
+    unreachable; see :func:`_bfs`."""
+    waves, _, dist = _bfs(free, source, targets, None, width)
+    return waves, dist
 
 
 def wave_distance(waves: torch.Tensor, cell: torch.Tensor, width: int) -> torch.Tensor:
@@ -165,8 +198,7 @@ def shortest_paths(
     Returns ``(paths, length)``: paths (M, Lmax) long flat cells from start to goal (padded with the
     goal), length (M,) long number of cells on the path (moves + 1), 0 where no path exists.
     """
-    waves, _ = bfs_waves(free, goal, targets=start)
-    dist = wave_distance(waves, start, free.shape[-1])
+    waves, dist = bfs_to_targets(free, goal, start)
     ok = dist >= 0
     paths = descend(waves, start, dist.clamp(min=0), free.shape[-1])
     return paths, torch.where(ok, dist + 1, torch.zeros_like(dist))
