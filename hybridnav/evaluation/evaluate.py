@@ -36,7 +36,8 @@ from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, eval_settings, merge_env_config
 from hybridnav.rendering import save_episode
 
-CHECKPOINT_KEYS = ("algo", "config", "obs_shape")
+# Which checkpoint algorithms each learned policy name accepts.
+POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
 
 
 def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolicy, dict[str, Any]]:
@@ -44,35 +45,21 @@ def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolic
 
     Raises:
         FileNotFoundError: the file does not exist (names key ``checkpoint`` and the path).
-        ValueError: the file is truncated or not a hybridnav checkpoint, or it was trained with
-            another algorithm than ``name``.
+        ValueError: the file is truncated or not a hybridnav checkpoint, its model does not match
+            its config, or it was trained with an algorithm that ``name`` does not run.
     """
     from hybridnav.training.checkpoint import load_checkpoint, load_policy  # the training issue's API
 
-    p = Path(path)
-    if not p.is_file():
+    if not Path(path).is_file():
         raise FileNotFoundError(f"config key 'checkpoint': checkpoint file not found: {path}")
     try:
-        ckpt = load_checkpoint(str(p))
-    except Exception as err:  # torch.load's errors on a damaged file are of many types
-        raise ValueError(
-            f"config key 'checkpoint': cannot read {path} (truncated or not a hybridnav checkpoint): {err}"
-        ) from err
-    if not isinstance(ckpt, dict) or any(k not in ckpt for k in CHECKPOINT_KEYS):
-        have = sorted(ckpt) if isinstance(ckpt, dict) else type(ckpt).__name__
-        raise ValueError(
-            f"config key 'checkpoint': {path} is not a hybridnav checkpoint "
-            f"(needs keys {list(CHECKPOINT_KEYS)}, has {have})"
-        )
-    if ckpt["algo"] != name:
-        raise ValueError(
-            f"config key 'checkpoint': {path} holds a '{ckpt['algo']}' model but policy={name}; "
-            f"use policy={ckpt['algo']}"
-        )
-    try:
-        module, _ = load_policy(str(p), device=device)
-    except Exception as err:
-        raise ValueError(f"config key 'checkpoint': cannot build the policy stored in {path}: {err}") from err
+        ckpt = load_checkpoint(path)
+        if ckpt["algo"] not in POLICY_ALGOS[name]:
+            family = next((k for k, v in POLICY_ALGOS.items() if ckpt["algo"] in v), "?")
+            raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
+        module, _ = load_policy(path, device=device)
+    except ValueError as err:  # the loader's messages name the file and what is wrong with it
+        raise ValueError(f"config key 'checkpoint': {err}") from err
     return LearnedPolicy(module, name), ckpt
 
 

@@ -1,0 +1,165 @@
+"""Classical policies on hand-built scenarios and on small seeded worlds."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict.nn import TensorDictModule
+
+from hybridnav.config import env_settings
+from hybridnav.env.grid_env import IDLE, RIGHT, GridNavEnv
+from hybridnav.evaluation import (
+    AStarFollower,
+    AStarReplan,
+    LearnedPolicy,
+    RandomPolicy,
+    evaluate,
+    run_episodes,
+)
+from hybridnav.evaluation.metrics import read_episodes_csv
+from hybridnav.maps import parse_ascii_map
+from hybridnav.planning import astar
+from hybridnav.worlds import make_world
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def compose_eval(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("eval", overrides=["eval.progress=false", *overrides])
+
+
+# ---------------------------------------------------------------- hand-built scenarios
+def scenario_env(text: str, obstacles: list[tuple[str, str]], fov: int = 15) -> GridNavEnv:
+    """A one-env GridNavEnv on one hand-built world: robot S -> G, obstacle k walking a_k -> b_k
+    (along the A* route between the two letters)."""
+    blocked, marks = parse_ascii_map(text)
+    routes = [astar(blocked, marks[a], marks[b]) for a, b in obstacles]
+    world = make_world(blocked, marks["S"], marks["G"], routes=routes)
+    settings = env_settings(compose_eval(f"fov.size={fov}", "fov.stack=1"))
+    return GridNavEnv(settings, num_envs=1, worlds=world)
+
+
+HEAD_ON = """
+    .......
+    .......
+    SB...AG
+    .......
+    .......
+"""  # the obstacle walks A -> B along the robot's guidance, head on (a unique shortest route)
+
+POCKET = """
+    #####B###
+    S....A..G
+    #########
+"""  # the only corridor; the obstacle steps between the corridor cell A and the pocket B above it
+
+
+def test_follower_collides_head_on_and_replanner_avoids():
+    env = scenario_env(HEAD_ON, [("A", "B")])
+    blind = run_episodes(env, AStarFollower(), 1).records[0]
+    assert blind.collision and not blind.success
+
+    env = scenario_env(HEAD_ON, [("A", "B")])
+    res = run_episodes(env, AStarReplan(), 1, record=1)
+    seen = res.records[0]
+    assert seen.success and not seen.collision
+    # It really had to deal with the obstacle: at some step it stood next to it.
+    trace = res.traces[0]
+    gap = np.abs(trace.robot[:, None, :] - trace.obstacles).sum(-1).min()
+    assert gap <= 2
+
+
+def test_replanner_idles_when_no_path_and_ignores_obstacles_outside_the_fov():
+    text = POCKET
+    for fov, expected in ((15, IDLE), (3, RIGHT)):
+        env = scenario_env(text, [("A", "B")], fov=fov)
+        td = env.reset()
+        policy = AStarReplan()
+        policy.reset(env, torch.arange(1))
+        action = policy.act(env, td, torch.ones(1, dtype=torch.bool))
+        assert int(action[0]) == expected, f"fov={fov}"
+
+    env = scenario_env(text, [("A", "B")], fov=15)
+    res = run_episodes(env, AStarReplan(), 1, record=1)
+    r = res.records[0]
+    assert r.success and not r.collision
+    assert r.steps > r.optimal_length  # it waited for the corridor to clear
+    robot = res.traces[0].robot
+    assert (np.abs(np.diff(robot, axis=0)).sum(1) == 0).any()  # an idle step
+
+
+def test_replanner_never_collides_in_crowded_worlds():
+    cfg = compose_eval(
+        "map.height=14", "map.width=14", "map.static_density=0.1", "env.dynamic_density=0.06", "fov.size=5"
+    )
+    settings = env_settings(cfg)
+    for policy, check in ((AStarFollower(), "blind"), (AStarReplan(), "replan")):
+        env = GridNavEnv(settings, num_envs=8)  # the same seeded worlds for both
+        records = run_episodes(env, policy, 24).records
+        collisions = sum(r.collision for r in records)
+        if check == "blind":
+            assert collisions > 0  # the worlds are crowded enough to matter
+        else:
+            assert collisions == 0
+            assert sum(r.success for r in records) >= 20
+
+
+# ---------------------------------------------------------------- through evaluate()
+def test_static_astar_succeeds_with_exact_return(tmp_path):
+    cfg = compose_eval("env=static", "map.height=12", "map.width=12", "eval.episodes=20", "eval.num_envs=6")
+    out = evaluate(cfg, tmp_path, echo=False)
+    assert out["success_rate"] == 1.0 and out["collision_rate"] == 0.0
+    r = cfg.reward
+    rows = read_episodes_csv(tmp_path / "episodes.csv")
+    assert [x.episode for x in rows] == list(range(20))
+    for row in rows:
+        assert row.success and row.steps == row.optimal_length
+        assert row.ret == r.r2 * (row.optimal_length - 1) + r.r_terminal
+    assert out["detour_percentage"] == 0.0
+
+
+def test_same_seed_same_episodes_for_every_policy(tmp_path):
+    common = ("map.height=10", "map.width=10", "eval.episodes=12", "eval.pool_size=5")
+    worlds = {}
+    for policy, n_envs in (("astar", 4), ("random", 3), ("astar_replan", 1)):
+        cfg = compose_eval(f"policy={policy}", f"eval.num_envs={n_envs}", *common)
+        evaluate(cfg, tmp_path / policy, echo=False)
+        rows = read_episodes_csv(tmp_path / policy / "episodes.csv")
+        worlds[policy] = [(x.episode, x.seed, x.world, x.optimal_length, x.manhattan) for x in rows]
+    assert worlds["astar"] == worlds["random"] == worlds["astar_replan"]
+    assert [w[1] for w in worlds["astar"]] == [12345] * 5 + [12346] * 5 + [12347] * 2
+    # Another eval.seed gives other worlds.
+    cfg = compose_eval("eval.seed=99", "eval.num_envs=4", *common)
+    evaluate(cfg, tmp_path / "other", echo=False)
+    other = [
+        (x.world, x.optimal_length, x.manhattan) for x in read_episodes_csv(tmp_path / "other/episodes.csv")
+    ]
+    assert other != [w[2:] for w in worlds["astar"]] or other == []
+
+
+def test_random_policy_is_reproducible():
+    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8")), num_envs=2)
+    a = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
+    b = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
+    assert torch.equal(a, b) and a.dtype == torch.int64
+
+
+def test_learned_policy_adapter_reads_observation_and_returns_ids():
+    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8", "fov.size=3")), num_envs=3)
+    td = env.reset()
+    weights = torch.zeros(5)
+    weights[RIGHT] = 1.0
+
+    def always_right(obs):  # (N, C, S, S) -> (N, 5) one-hot scores
+        return weights.expand(obs.shape[0], 5).clone()
+
+    one_hot = TensorDictModule(always_right, in_keys=["observation"], out_keys=["action"])
+    assert LearnedPolicy(one_hot, "ppo").act(env, td, torch.ones(3, dtype=torch.bool)).tolist() == [RIGHT] * 3
+    bad = TensorDictModule(
+        lambda obs: torch.zeros(obs.shape[0], 2), in_keys=["observation"], out_keys=["action"]
+    )
+    with pytest.raises(RuntimeError, match="shape"):
+        LearnedPolicy(bad, "ppo").act(env, td, torch.ones(3, dtype=torch.bool))
