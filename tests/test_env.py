@@ -1,0 +1,239 @@
+"""The TorchRL contract of the environment: specs, observation, seeding, resets, termination."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from conftest import MAPS, compose_cfg, settings
+from hybridnav.env import GridNavEnv, make_env
+from hybridnav.env.grid_env import GOAL, IDLE, MOVING, PATH_AHEAD, PATH_DONE, RIGHT, STATIC
+from hybridnav.maps import parse_ascii_map
+from hybridnav.planning import astar
+from hybridnav.worlds import make_world
+
+CONFIGS = [
+    [],
+    ["env=static"],
+    ["guidance=off"],
+    ["guidance.observe=false"],
+    ["guidance.reward=false"],
+    ["env.collision_ends_episode=false"],
+    ["fov.size=7", "fov.stack=1"],
+    ["map.height=20", "map.width=30", "map.static_density=0.3", "env.dynamic_density=0.05"],
+    ["map=movingai", f"map.path={MAPS / 'maze-32-32-2.map'}"],
+    ["map=movingai", f"map.path={MAPS / 'warehouse-10-20-10-2-1.map'}"],
+]
+
+
+@pytest.mark.parametrize("overrides", CONFIGS, ids=lambda o: " ".join(o) or "default")
+@pytest.mark.parametrize("num_envs", [1, 64])
+def test_check_env_specs(overrides, num_envs):
+    env = make_env(compose_cfg("map.pool_size=16", *overrides), num_envs=num_envs)
+    check_env_specs(env, seed=0)
+    assert env.batch_size == torch.Size([num_envs])
+    s = env.settings.fov
+    assert env.observation_spec["observation"].shape == (num_envs, 2 * s.stack, s.size, s.size)
+
+
+def test_paper_defaults_give_the_paper_shapes():
+    env = make_env(compose_cfg("map.pool_size=8"), num_envs=3)
+    td = env.reset()
+    assert td["observation"].shape == (3, 6, 15, 15)
+    assert td["observation"][0].numel() == 1350
+    assert env.num_obstacles == 25  # 1% of 50 x 50
+    assert int(env.worlds.blocked[0].sum()) == 500  # 20% of 50 x 50
+    assert env.action_spec.space.n == 5
+
+
+def rollout(env, actions):
+    td = env.reset()
+    obs, rew = [td["observation"].clone()], []
+    for a in actions:
+        td["action"] = a
+        out, td = env.step_and_maybe_reset(td)
+        obs.append(td["observation"].clone())
+        rew.append(out["next", "reward"].clone())
+    return torch.stack(obs), torch.stack(rew)
+
+
+def test_same_seed_same_rollout_different_seed_different():
+    cfg = compose_cfg("map.pool_size=8", "map.pool_reuse=1")
+    gen = torch.Generator().manual_seed(123)
+    actions = [torch.randint(0, 5, (4,), generator=gen) for _ in range(60)]
+    runs = []
+    for seed in (7, 7, 8):
+        env = make_env(cfg, num_envs=4)
+        env.set_seed(seed)
+        runs.append(rollout(env, actions))
+    assert torch.equal(runs[0][0], runs[1][0]) and torch.equal(runs[0][1], runs[1][1])
+    assert not torch.equal(runs[0][0], runs[2][0])
+
+
+def test_construction_seed_comes_from_config():
+    a = make_env(compose_cfg("map.pool_size=4", "seed=3"))
+    b = make_env(compose_cfg("map.pool_size=4", "seed=3"))
+    c = make_env(compose_cfg("map.pool_size=4", "seed=4"))
+    assert torch.equal(a.worlds.blocked, b.worlds.blocked)
+    assert not torch.equal(a.worlds.blocked, c.worlds.blocked)
+
+
+def test_global_rng_is_untouched():
+    torch.manual_seed(0)
+    expected = torch.rand(3)
+    torch.manual_seed(0)
+    env = make_env(compose_cfg("map.pool_size=4"), num_envs=2)
+    td = env.reset()
+    for i in range(20):
+        td["action"] = torch.tensor([i % 5, (i * 3) % 5])
+        _, td = env.step_and_maybe_reset(td)
+    env.set_seed(5)
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_partial_reset_leaves_other_worlds_untouched():
+    env = make_env(compose_cfg("map.pool_size=16"), num_envs=6)
+    td = env.reset()
+    for _ in range(3):
+        td["action"] = torch.full((6,), IDLE)
+        td = env.step(td)["next"]
+    before = {
+        "pos": env.pos.clone(),
+        "world": env.world_id.clone(),
+        "obst": env.obstacles.cell.clone(),
+        "steps": env.steps.clone(),
+        "obs": td["observation"].clone(),
+    }
+    mask = torch.tensor([True, False, False, True, False, False]).unsqueeze(1)
+    td["_reset"] = mask  # TorchRL's contract: the input holds the data of the envs not reset
+    out = env.reset(td)
+    keep = ~mask.squeeze(1)
+    assert torch.equal(env.pos[keep], before["pos"][keep])
+    assert torch.equal(env.world_id[keep], before["world"][keep])
+    assert torch.equal(env.obstacles.cell[keep], before["obst"][keep])
+    assert torch.equal(env.steps[keep], before["steps"][keep])
+    assert torch.equal(out["observation"][keep], before["obs"][keep])
+    assert (env.steps[~keep] == 0).all()
+    assert not torch.equal(env.world_id[~keep], before["world"][~keep])
+    # the stack of a reset env holds its first frame N_t times
+    o = out["observation"][0].view(3, 2, 15, 15)
+    assert torch.equal(o[0], o[1]) and torch.equal(o[1], o[2])
+
+
+def test_auto_reset_runs_forever_and_reports_outcomes():
+    env = make_env(compose_cfg("map.pool_size=16", "map.pool_reuse=1"), num_envs=32)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    ended = 0
+    for _ in range(100):
+        td["action"] = torch.randint(0, 5, (32,), generator=gen)
+        out, td = env.step_and_maybe_reset(td)
+        nxt = out["next"]
+        assert torch.equal(nxt["done"], nxt["terminated"] | nxt["truncated"])
+        assert not (nxt["success"] & nxt["collision"]).any()
+        assert torch.equal(nxt["terminated"], nxt["success"] | nxt["collision"])
+        ended += int(nxt["done"].sum())
+    assert ended > 32 * 3  # random actions collide a lot
+    assert env.pool_generation >= 1  # 16 worlds used once each: the pool was regenerated
+
+
+def frame(env, t=-1):
+    obs = env._output()["observation"][0]
+    n_t = env.settings.fov.stack
+    return obs.view(n_t, 2, env.fov, env.fov)[t]
+
+
+def test_observation_values_in_the_field_of_view():
+    text = """
+    S.#...
+    ......
+    ....G.
+    """
+    blocked, marks = parse_ascii_map(text)
+    path = [(0, 0), (1, 0), (1, 1), (1, 2), (1, 3), (2, 3), (2, 4)]
+    world = make_world(blocked, marks["S"], marks["G"], routes=[[(2, 0), (2, 1)]], path=path)
+    env = make_env(settings("fov.size=7", "fov.stack=2", "env.p_wait=1.0"), num_envs=1, worlds=world)
+    env.reset()
+    f = frame(env)
+    h = 3  # robot at the centre of the 7 x 7 window
+    assert int((f[1] == GOAL).sum()) == 0  # goal (2, 4) out of view
+    assert f[0, h - 1, h].item() == STATIC  # above the map
+    assert f[0, h, h - 1].item() == STATIC  # left of the map
+    assert f[0, h, h + 2].item() == STATIC  # the '#'
+    assert f[0, h, h].item() == 0.0 and f[0, h + 1, h + 1].item() == 0.0  # free
+    assert f[0, h + 2, h].item() == MOVING  # the obstacle at (2, 0)
+    assert f[1, h, h].item() == PATH_DONE  # the start is reached
+    assert f[1, h + 1, h].item() == PATH_AHEAD
+    assert f[1, h + 1, h + 2].item() == PATH_AHEAD
+    assert f[1, h, h + 1].item() == 0.0  # not on the path
+    env.step(TensorDict({"action": torch.tensor([RIGHT])}, batch_size=[1]))  # off the path to (0, 1)
+    f = frame(env)
+    assert f[1, h + 2, h + 3].item() == GOAL  # goal (2, 4) is in view now
+    # the older frame of the stack is the reset frame
+    assert frame(env, 0)[0, h, h + 2].item() == STATIC
+
+
+def test_guidance_observe_off_shows_only_the_goal():
+    blocked, marks = parse_ascii_map("S..G")
+    world = make_world(blocked, marks["S"], marks["G"])
+    env = make_env(settings("guidance=off", "fov.size=7"), num_envs=1, worlds=world)
+    env.reset()
+    g = frame(env)[1]
+    assert g[3, 6].item() == GOAL
+    assert int((g != 0).sum()) == 1
+
+
+def test_pool_worlds_are_solvable_with_optimal_guidance_and_distinct_cells():
+    env = make_env(compose_cfg("map.pool_size=24", "map.height=30", "map.width=40"), num_envs=1)
+    w = env.worlds
+    hw = 30 * 40
+    for i in range(w.size):
+        grid = w.blocked[i].numpy()
+        start, goal = divmod(int(w.start[i]), 40), divmod(int(w.goal[i]), 40)
+        ref = astar(grid, start, goal)
+        assert ref is not None and len(ref) - 1 == int(w.path_len[i])
+        cells = w.path[i, : int(w.path_len[i]) + 1]
+        assert not w.blocked[i].view(-1)[cells].any()
+        rc = torch.stack([cells // 40, cells % 40], 1)
+        assert ((rc[1:] - rc[:-1]).abs().sum(1) == 1).all()
+        firsts = w.routes[i, :, 0]
+        assert len(set(firsts.tolist()) | {int(w.start[i])}) == env.num_obstacles + 1
+        for k in range(env.num_obstacles):
+            n = int(w.route_len[i, k])
+            route = w.routes[i, k, :n]
+            assert n >= 2 and not w.blocked[i].view(-1)[route].any() and (route < hw).all()
+            end = divmod(int(route[-1]), 40)
+            ref = astar(grid, divmod(int(route[0]), 40), end)
+            assert len(ref) == n  # shortest
+    assert env.num_obstacles == 12
+
+
+def test_movingai_map_is_used_as_is():
+    from hybridnav.maps import load_movingai
+
+    path = MAPS / "room-64-64-8.map"
+    env = make_env(compose_cfg("map=movingai", f"map.path={path}", "map.pool_size=4"), num_envs=2)
+    grid = torch.as_tensor(load_movingai(path))
+    assert (env.height, env.width) == grid.shape
+    assert all(torch.equal(env.worlds.blocked[i], grid) for i in range(4))
+    env.rollout(10, break_when_any_done=False)
+
+
+def test_invalid_actions_are_rejected():
+    env = make_env(compose_cfg("map.pool_size=4"), num_envs=2)
+    env.reset()
+    with pytest.raises(ValueError, match="action"):
+        env._step(TensorDict({"action": torch.tensor([0.0, 1.0])}, batch_size=[2]))
+
+
+def test_an_a_star_follower_finishes_within_the_default_step_limit():
+    env = make_env(compose_cfg("env=static", "map.pool_size=16"), num_envs=1)
+    assert env.max_steps == 50 * 50
+    assert int(env.worlds.path_len.max()) < env.max_steps
+
+
+def test_num_envs_must_be_positive():
+    with pytest.raises(ValueError, match="num_envs"):
+        GridNavEnv(settings("map.pool_size=2"), num_envs=0)
