@@ -7,12 +7,13 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from conftest import MAPS, compose_cfg, settings
 from hybridnav.env import GridNavEnv, make_env
 from hybridnav.env.grid_env import GOAL, IDLE, MOVING, PATH_AHEAD, PATH_DONE, RIGHT, STATIC
 from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
 from hybridnav.worlds import make_world
+
+from conftest import MAPS, compose_cfg, settings
 
 CONFIGS = [
     [],

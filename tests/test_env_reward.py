@@ -6,11 +6,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from conftest import settings
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, LEFT, RIGHT, UP
 from hybridnav.maps import parse_ascii_map
 from hybridnav.worlds import make_world
+
+from conftest import settings
 
 R1, R2, R3, RC, RT = -1.0, 10.0, 4.0, -100.0, 100.0
 
