@@ -127,7 +127,13 @@ def evaluate(
         resolved = merge_env_config(composed, stored, list(overrides))
     else:
         policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
+    # What the episodes really run under: one pass over never-seen worlds, seeded eval.seed.
     resolved["seed"] = ev.seed
+    resolved["map"] = {
+        **resolved.get("map", {}),
+        "pool_size": min(ev.episodes, ev.pool_size),
+        "pool_reuse": 1,
+    }
     settings = env_settings(resolved)
     if ckpt is not None and tuple(ckpt["obs_shape"]) != _obs_shape(settings):
         raise ValueError(
@@ -135,9 +141,6 @@ def evaluate(
             f"{tuple(ckpt['obs_shape'])}, but fov.size={settings.fov.size}, "
             f"fov.stack={settings.fov.stack} give {_obs_shape(settings)}"
         )
-    out_dir = Path(output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-
     records, traces, seconds = [], [], 0.0
     bar = tqdm(total=ev.episodes, desc=f"eval {pol.name}", unit="ep", disable=not ev.progress, leave=False)
     first = 0
@@ -161,10 +164,15 @@ def evaluate(
     result: dict[str, Any] = {
         "policy": pol.name,
         "checkpoint": checkpoint,
+        "trained": None
+        if ckpt is None
+        else {"algo": ckpt["algo"], "frames": ckpt.get("frames"), "seed": ckpt["config"].get("seed")},
         **metrics,
         "wall_seconds": time.perf_counter() - started,
         "config": resolved,
     }
+    out_dir = Path(output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "eval.json").write_text(json.dumps(result, indent=2))
     write_episodes_csv(records, out_dir / "episodes.csv")
     if traces:

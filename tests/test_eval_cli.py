@@ -1,0 +1,242 @@
+"""eval.py end to end through the real Hydra CLI, the report, real maps, and every bad-input case."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from PIL import Image
+
+from hybridnav.evaluation import evaluate
+from hybridnav.evaluation.metrics import read_episodes_csv
+from hybridnav.evaluation.report import main as report_main
+from hybridnav.evaluation.settings import merge_env_config
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+TINY_MAP = ("map.height=10", "map.width=10")
+
+
+def compose_eval(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("eval", overrides=["eval.progress=false", *overrides])
+
+
+def run_cli(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, script, *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """A tiny PPO checkpoint, trained by train.py (two updates on 10 x 10 maps)."""
+    run_dir = tmp_path_factory.mktemp("train")
+    proc = run_cli(
+        "train.py",
+        "train.total_frames=512",
+        "train.num_envs=8",
+        "train.frames_per_batch=256",
+        "train.eval_episodes=4",
+        "train.eval_every=0",
+        "train.checkpoint_every=0",
+        "train.progress=lines",
+        "algo.minibatch_size=64",
+        "map.pool_size=16",
+        *TINY_MAP,
+        f"hydra.run.dir={run_dir}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    path = run_dir / "checkpoints" / "last.pt"
+    assert path.is_file()
+    return path
+
+
+def test_cli_evaluates_a_trained_checkpoint_on_another_map_size(checkpoint, tmp_path):
+    out = tmp_path / "eval"
+    proc = run_cli(
+        "eval.py",
+        "policy=ppo",
+        f"checkpoint={checkpoint}",
+        "map.height=12",
+        "map.width=14",
+        "eval.episodes=6",
+        "eval.render=1",
+        f"hydra.run.dir={out}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "success_rate" in proc.stdout and "ms_per_step" in proc.stdout
+    result = json.loads((out / "eval.json").read_text())
+    assert result["policy"] == "ppo" and result["episodes"] == 6
+    assert result["trained"]["algo"] == "ppo" and result["trained"]["frames"] >= 512
+    cfg = result["config"]
+    # The overridden keys win; the rest of the env config is the checkpoint's.
+    assert (cfg["map"]["height"], cfg["map"]["width"]) == (12, 14)
+    assert cfg["map"]["pool_reuse"] == 1 and cfg["seed"] == 12345
+    assert len(read_episodes_csv(out / "episodes.csv")) == 6
+    with Image.open(out / "renders" / "episode_0000.gif") as gif:
+        assert gif.n_frames >= 2
+
+
+def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_cli(
+        "eval.py",
+        "-m",
+        "policy=astar,astar_replan,random",
+        *TINY_MAP,
+        "env.dynamic_density=0.05",
+        "eval.episodes=10",
+        "eval.progress=false",
+        f"hydra.sweep.dir={sweep}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    results = sorted(sweep.rglob("eval.json"))
+    assert [p.parent.name for p in results] == ["0_astar", "1_astar_replan", "2_random"]
+    episodes = [
+        [(r.episode, r.seed, r.world, r.optimal_length) for r in read_episodes_csv(p.parent / "episodes.csv")]
+        for p in results
+    ]
+    assert episodes[0] == episodes[1] == episodes[2]
+    by_policy = {json.loads(p.read_text())["policy"]: json.loads(p.read_text()) for p in results}
+    assert by_policy["astar_replan"]["collision_rate"] == 0.0
+
+    report_main([str(sweep), "--out", str(tmp_path / "cmp"), "--title", "test"])
+    table = (tmp_path / "cmp.md").read_text().splitlines()
+    assert len(table) == 2 + 3 and "astar_replan" in table[3]
+    with Image.open(tmp_path / "cmp.png") as png:
+        assert png.format == "PNG" and png.size[0] > 300
+
+
+def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
+    proc = run_cli("eval.py", "policy=ppo", f"hydra.run.dir={tmp_path / 'x'}")
+    assert proc.returncode != 0
+    assert "checkpoint=PATH" in proc.stderr and "policy=ppo" in proc.stderr
+
+
+def test_movingai_map(tmp_path):
+    path = ROOT / "data" / "movingai" / "maze-32-32-2.map"
+    cfg = compose_eval("policy=astar_replan", "map=movingai", f"map.path={path}", "eval.episodes=4")
+    result = evaluate(cfg, tmp_path, echo=False)
+    assert result["config"]["map"]["path"] == str(path)
+    assert result["success_rate"] > 0 and result["collision_rate"] == 0.0
+    rows = read_episodes_csv(tmp_path / "episodes.csv")
+    assert all(r.optimal_length >= r.manhattan for r in rows)
+
+
+# ---------------------------------------------------------------- bad input, before any work
+def _truncated(checkpoint: Path, tmp: Path) -> Path:
+    data = checkpoint.read_bytes()
+    out = tmp / "truncated.pt"
+    out.write_bytes(data[: len(data) // 2])
+    return out
+
+
+def _not_a_checkpoint(checkpoint: Path, tmp: Path) -> Path:
+    out = tmp / "weights.pt"
+    torch.save({"weights": torch.zeros(3)}, out)
+    return out
+
+
+def _copy(checkpoint: Path, tmp: Path) -> Path:
+    out = tmp / "model.pt"
+    shutil.copy(checkpoint, out)
+    return out
+
+
+@pytest.mark.parametrize(
+    "make, overrides, error, match",
+    [
+        (_truncated, ("policy=ppo",), ValueError, r"'checkpoint'.*truncated\.pt"),
+        (_not_a_checkpoint, ("policy=ppo",), ValueError, r"'checkpoint'.*weights\.pt.*missing"),
+        (_copy, ("policy=dqn",), ValueError, r"model\.pt holds a 'ppo' model but policy=dqn"),
+        (_copy, ("policy=ppo", "fov.size=7"), ValueError, r"model\.pt expects observations.*fov\.size=7"),
+        (_copy, ("policy=astar",), ValueError, r"'checkpoint' is set"),
+    ],
+    ids=["truncated", "not-a-checkpoint", "wrong-algo", "wrong-fov", "checkpoint-for-astar"],
+)
+def test_bad_checkpoints(checkpoint, tmp_path, make, overrides, error, match):
+    path = make(checkpoint, tmp_path)
+    cfg = compose_eval(*overrides, f"checkpoint={path}", *TINY_MAP)
+    out = tmp_path / "out"
+    with pytest.raises(error, match=match):
+        evaluate(cfg, out, overrides=list(overrides), echo=False)
+    assert not out.exists()
+
+
+def test_the_eval_seed_must_differ_from_the_training_seed(checkpoint, tmp_path):
+    cfg = compose_eval("policy=ppo", f"checkpoint={checkpoint}", "eval.seed=0")
+    with pytest.raises(ValueError, match="eval.seed"):
+        evaluate(cfg, tmp_path / "out", echo=False)
+
+
+def _tiny_movingai(tmp: Path) -> str:
+    path = tmp / "tiny.map"
+    path.write_text("type octile\nheight 3\nwidth 4\nmap\n@@@@\n@..@\n@@.@\n")
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "overrides, error, match",
+    [
+        (("eval.episodes=0",), ValueError, r"'eval\.episodes' must be >= 1, got 0"),
+        (("eval.render=5", "eval.episodes=2"), ValueError, r"'eval\.render' must be <= eval\.episodes"),
+        (("policy=ppo",), ValueError, r"policy=ppo needs a trained model: pass checkpoint=PATH"),
+        (
+            ("policy=dqn", "checkpoint=/no/such/model.pt"),
+            FileNotFoundError,
+            r"'checkpoint'.*/no/such/model\.pt",
+        ),
+        (("map.static_density=0.95", "map.height=4", "map.width=4"), ValueError, r"map 4x4 has 1 free cells"),
+        (
+            ("map=movingai", "map.path=TINY", "env.dynamic_density=0.2"),
+            ValueError,
+            r"tiny\.map has 3 free cells",
+        ),
+        (("map=movingai", "map.path=/no/such.map"), FileNotFoundError, r"'map\.path'.*/no/such\.map"),
+        (("+eval.episode=3",), ValueError, r"unknown config key 'eval\.episode'"),
+        (("policy.name=greedy",), ValueError, r"'policy\.name' must be one of"),
+    ],
+    ids=[
+        "no-episodes",
+        "render-too-many",
+        "ppo-without-checkpoint",
+        "missing-checkpoint",
+        "random-map-too-full",
+        "movingai-map-too-small",
+        "missing-map",
+        "typo-key",
+        "unknown-policy",
+    ],
+)
+def test_bad_input(tmp_path, overrides, error, match):
+    overrides = tuple(o.replace("TINY", _tiny_movingai(tmp_path)) for o in overrides)
+    cfg = compose_eval(*overrides)
+    out = tmp_path / "out"
+    with pytest.raises(error, match=match):
+        evaluate(cfg, out, echo=False)
+    assert not out.exists()
+
+
+def test_learned_policy_runs_on_the_checkpoint_env_unless_overridden(checkpoint, tmp_path):
+    base = ("policy=ppo", f"checkpoint={checkpoint}", "eval.episodes=2")
+    result = evaluate(compose_eval(*base), tmp_path / "a", overrides=list(base), echo=False)
+    assert (result["config"]["map"]["height"], result["config"]["map"]["width"]) == (10, 10)  # as trained
+    over = (*base, "env=static")
+    result = evaluate(compose_eval(*over), tmp_path / "b", overrides=list(over), echo=False)
+    assert result["config"]["env"]["name"] == "static"
+    assert result["config"]["map"]["height"] == 10
+
+
+def test_merge_env_config_group_selection_and_key_overrides():
+    composed = {"map": {"kind": "movingai", "path": "m.map", "height": None}, "env": {"p_wait": 0.5, "x": 1}}
+    stored = {"map": {"kind": "random", "height": 10}, "env": {"p_wait": 0.9, "x": 2}, "fov": {"size": 15}}
+    cli = ["map=movingai", "map.path=m.map", "env.p_wait=0.5", "seed=3"]
+    merged = merge_env_config(composed, stored, cli)
+    assert merged["map"] == composed["map"]  # group selected on the command line: the composed group
+    assert merged["env"] == {"p_wait": 0.5, "x": 2}  # one key overridden, the rest as trained
+    assert merged["fov"] == {"size": 15}
