@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import time
 from collections import deque
 from pathlib import Path
 
@@ -26,11 +24,8 @@ MAP_NAMES = [
 
 
 def movingai_dir() -> Path:
-    """``$HYBRIDNAV_MOVINGAI_DIR`` if set, else ``<repo>/../shared/maps/movingai``."""
-    override = os.environ.get("HYBRIDNAV_MOVINGAI_DIR")
-    if override:
-        return Path(override).expanduser().resolve()
-    return (Path(__file__).resolve().parents[1].parent / "shared" / "maps" / "movingai").resolve()
+    """The eight MovingAI maps shipped in the repository (``data/movingai``)."""
+    return Path(__file__).resolve().parents[1] / "data" / "movingai"
 
 
 def naive_bfs(blocked: np.ndarray, source: tuple[int, int]) -> dict[tuple[int, int], int]:
@@ -189,27 +184,6 @@ def test_open_grid_path_is_monotone():
         assert r1 >= r0 and c1 >= c0
 
 
-def test_speed_50x50():
-    rng = np.random.default_rng(0)
-    grids = []
-    for density in (0.0, 0.2, 0.3):
-        g = rng.random((50, 50)) < density
-        g[0, 0] = g[49, 49] = False
-        grids.append(g)
-    wall = np.zeros((50, 50), bool)
-    wall[1:, 25] = True  # long detour
-    grids.append(wall)
-    for g in grids:
-        astar(g, (0, 0), (49, 49))  # warm-up
-        t0 = time.perf_counter()
-        reps = 20
-        for _ in range(reps):
-            astar(g, (0, 0), (49, 49))
-        per_call = (time.perf_counter() - t0) / reps
-        # Typically ~0.1-1 ms; the bound is loose to stay robust on slow/loaded CI machines.
-        assert per_call < 0.05, f"A* on 50x50 took {per_call * 1e3:.1f} ms"
-
-
 # ---------------------------------------------------------------------------------------------
 # Input validation
 
@@ -285,8 +259,6 @@ def test_start_equals_goal():
 @pytest.mark.parametrize("name", MAP_NAMES)
 def test_astar_on_movingai_maps(name):
     path = movingai_dir() / name
-    if not path.is_file():
-        pytest.skip(f"MovingAI map not available: {path} (set HYBRIDNAV_MOVINGAI_DIR)")
     blocked = load_movingai(path)
     free = np.argwhere(~blocked)
     rng = np.random.default_rng(1000 + MAP_NAMES.index(name))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import re
 from pathlib import Path
 
@@ -26,17 +25,12 @@ MAPS = {
 
 
 def movingai_dir() -> Path:
-    """``$HYBRIDNAV_MOVINGAI_DIR`` if set, else ``<repo>/../shared/maps/movingai``."""
-    override = os.environ.get("HYBRIDNAV_MOVINGAI_DIR")
-    if override:
-        return Path(override).expanduser().resolve()
-    return (Path(__file__).resolve().parents[1].parent / "shared" / "maps" / "movingai").resolve()
+    """The eight MovingAI maps shipped in the repository (``data/movingai``)."""
+    return Path(__file__).resolve().parents[1] / "data" / "movingai"
 
 
 def map_path(name: str) -> Path:
     path = movingai_dir() / name
-    if not path.is_file():
-        pytest.skip(f"MovingAI map not available: {path} (set HYBRIDNAV_MOVINGAI_DIR)")
     return path
 
 
@@ -89,8 +83,6 @@ def test_known_characters_map_right():
 def test_sha256sums_match():
     folder = movingai_dir()
     sums_file = folder / "SHA256SUMS"
-    if not sums_file.is_file():
-        pytest.skip(f"{sums_file} not available")
     entries = {}
     for line in sums_file.read_text().splitlines():
         if not line.strip():
