@@ -5,7 +5,45 @@ defaults:
   - guidance: "on"
   - reward: paper
   - fov: paper
+  - algo: ppo
+  - model: mlp
+  - logger: tensorboard
   - _self_
 
-# One seed for everything random (maps, start/goal, obstacles, conflict draws).
+# One seed for everything random (maps, start/goal, obstacles, conflict draws, network init).
 seed: 0
+
+# Training loop (hybridnav/training/config.py::TrainSettings documents every field).
+train:
+  total_frames: 5000000  # env steps (the paper: 5M); rounded up to whole batches
+  num_envs: 128  # envs in one batched env (per worker with collector=multi)
+  frames_per_batch: 8192  # env steps between updates, all workers together
+  device: cpu  # cpu, or cuda / cuda:N
+  collector: single  # single (Collector) or multi (MultiSyncCollector, num_workers processes)
+  num_workers: 2
+  num_threads: null  # torch threads in the trainer; null = torch default
+  eval_every: 250000  # frames between greedy evaluations on the fixed eval worlds (0: end only)
+  eval_episodes: 64  # fixed eval worlds, seeded seed + eval_seed_offset (disjoint from training)
+  eval_seed_offset: 10000
+  eval_image: true  # log one rendered eval episode per evaluation as eval/episode
+  checkpoint_every: 500000  # frames between checkpoints/last.pt writes (0: end only)
+  log_every: 100000  # frames between console lines when no progress bar is shown
+  progress: auto  # auto (bar on a TTY, log lines otherwise), bar, lines
+  resume: null  # path of a checkpoint to continue from
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${algo.name}_${env.name}_guidance-${guidance.name}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # One readable dir per job, e.g. 0_env.dynamic_density=0.02,map.static_density=0.1
+    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys:
+          - train.resume
+          - train.progress
+          - hydra.launcher.n_jobs

@@ -1,0 +1,35 @@
+"""The paper's encoder (section IV.A): flatten the stacked FOV, one hidden layer, one output layer."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+class MLP(nn.Module):
+    """``flatten -> Linear(in, hidden) -> ReLU -> Linear(hidden, out)``.
+
+    With the paper's FOV (``2 * N_t * H_l * W_l = 2 * 3 * 15 * 15 = 1350`` inputs), ``hidden = 128`` and
+    ``out = 5`` this is exactly the 1350x128 and 128x5 layers of section IV.A. The same shape with
+    ``out = 1`` is the PPO critic and with ``out = 5`` the DQN Q-network.
+
+    Args:
+        obs_shape: shape of one observation, e.g. ``(6, 15, 15)``; leading batch dims are kept.
+        out_features: logits, Q-values or 1 for a value.
+        hidden: width of the hidden layer.
+    """
+
+    def __init__(self, obs_shape: Sequence[int], out_features: int, hidden: int = 128):
+        super().__init__()
+        self.obs_shape = tuple(int(d) for d in obs_shape)
+        self.in_features = math.prod(self.obs_shape)
+        self.hidden = nn.Linear(self.in_features, hidden)
+        self.out = nn.Linear(hidden, out_features)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        # obs: (*B, 2*N_t, S, S) float -> (*B, out_features)
+        x = obs.reshape(*obs.shape[: obs.dim() - len(self.obs_shape)], self.in_features)
+        return self.out(torch.relu(self.hidden(x)))

@@ -1,0 +1,106 @@
+"""Checkpoints: atomic writes, safe loads (``weights_only=True``), and a greedy policy from a file.
+
+Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing that can run code):
+
+* ``"format"``: :data:`FORMAT_VERSION`;
+* ``"algo"``: ``"ppo"``, ``"ppo_paper"`` or ``"dqn"``;
+* ``"model"``: ``state_dict`` of the actor network (PPO) or the online Q-network (DQN), a
+  :class:`hybridnav.models.MLP`;
+* ``"critic"`` (PPO) / ``"target_model"`` (DQN): the other network;
+* ``"optimizer"``: the optimizer's ``state_dict``; ``"exploration"`` (DQN): the epsilon-greedy state;
+* ``"frames"``: env steps trained on; ``"batches"``; ``"best_eval_success"``;
+* ``"obs_shape"``: one observation's shape, e.g. ``[6, 15, 15]``; ``"num_actions"``: 5;
+* ``"config"``: the resolved composed config as a plain dict;
+* ``"rng"``: ``{"torch": ByteTensor, "env": ByteTensor or None}``.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModule
+
+from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy
+
+FORMAT_VERSION = 1
+ALGOS = ("ppo", "ppo_paper", "dqn")
+REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write ``payload`` to ``path`` atomically: a temp file in the same dir, then ``os.replace``.
+
+    A reader never sees a half-written file, and a crash mid-write leaves the previous file intact.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a checkpoint is an ordinary output file
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint with ``torch.load(weights_only=True)`` (a file can never run code).
+
+    Raises:
+        FileNotFoundError: the file does not exist (message names it).
+        ValueError: the file is truncated, not a checkpoint, or lacks required entries (names it).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint file not found: {path}")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as err:
+        raise ValueError(f"checkpoint file {path} is truncated or not a hybridnav checkpoint: {err}") from err
+    if not isinstance(payload, dict):
+        raise ValueError(f"checkpoint file {path} holds a {type(payload).__name__}, not a checkpoint dict")
+    missing = [k for k in REQUIRED if k not in payload]
+    if missing:
+        raise ValueError(f"checkpoint file {path} is missing entries {missing}; not a hybridnav checkpoint")
+    if payload["algo"] not in ALGOS:
+        raise ValueError(
+            f"checkpoint file {path} has unknown algo {payload['algo']!r} (known: {list(ALGOS)})"
+        )
+    if payload.get("format", FORMAT_VERSION) > FORMAT_VERSION:
+        raise ValueError(
+            f"checkpoint file {path} has format {payload['format']}, newer than this code ({FORMAT_VERSION})"
+        )
+    return payload
+
+
+def network_from_checkpoint(payload: dict[str, Any], path: str | Path = "<checkpoint>") -> torch.nn.Module:
+    """Rebuild the actor (PPO) or Q-network (DQN) stored under ``"model"`` and load its weights."""
+    model_cfg = payload["config"].get("model") or {}
+    try:
+        net = build_network(model_cfg, payload["obs_shape"], int(payload.get("num_actions", NUM_ACTIONS)))
+        net.load_state_dict(payload["model"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as err:
+        raise ValueError(f"checkpoint file {path}: stored model does not match its config: {err}") from err
+    return net
+
+
+def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[TensorDictModule, dict]:
+    """A greedy policy and the stored config from a checkpoint file.
+
+    The policy reads ``"observation"`` (N, 2*N_t, S, S) and writes ``"action"`` (N,) int64: the argmax
+    of the logits (PPO) or of the Q-values (DQN). It is in eval mode, on ``device``.
+    """
+    payload = load_checkpoint(path)
+    net = network_from_checkpoint(payload, path).to(device).eval()
+    return greedy_policy(net), payload["config"]

@@ -1,0 +1,127 @@
+"""DQN from TorchRL parts: QValueActor, EGreedyModule, DQNLoss (double DQN), a replay buffer and
+target-network updates (HardUpdate or SoftUpdate)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer, TensorSpec
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
+
+from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, q_actor
+from hybridnav.training.config import DQNSettings, ModelSettings
+from hybridnav.training.optim import check_finite, make_optimizer
+
+# Only what the TD target needs is stored (two observations per transition dominate the memory).
+KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
+        ("next", "terminated"))  # fmt: skip
+
+
+class DQN:
+    """Double DQN on the paper's MLP, epsilon-greedy exploration annealed linearly per frame."""
+
+    def __init__(
+        self,
+        settings: DQNSettings,
+        model: ModelSettings,
+        obs_shape: Sequence[int],
+        action_spec: TensorSpec,
+        frames_per_batch: int,
+        device: torch.device,
+    ):
+        self.settings = s = settings
+        self.name = s.name
+        self.device = device
+        self.q_net = build_network(model, obs_shape, NUM_ACTIONS).to(device)
+        self.actor = q_actor(self.q_net, action_spec)
+        self.egreedy = EGreedyModule(
+            action_spec,
+            eps_init=s.eps_start,
+            eps_end=s.eps_end,
+            annealing_num_steps=s.eps_frames,
+            device=device,
+        )
+        self.policy = TensorDictSequential(self.actor, self.egreedy)  # the collector's policy
+        self.loss = DQNLoss(
+            self.actor,
+            loss_function=s.loss_function,
+            delay_value=True,
+            double_dqn=s.double_dqn,
+            action_space=action_spec,
+        )
+        self.loss.make_value_estimator(gamma=s.gamma)
+        if s.target_update == "hard":
+            self.target_updater = HardUpdate(
+                self.loss, value_network_update_interval=s.target_update_interval
+            )
+        else:
+            self.target_updater = SoftUpdate(self.loss, tau=s.tau)
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(s.buffer_size, device=device),
+            sampler=RandomSampler(),
+            batch_size=s.batch_size,
+        )
+        self.optimizer = make_optimizer(s.optimizer, self.loss.value_network_params.values(True, True), s.lr)
+        self.frames_seen = 0
+
+    def greedy(self):
+        """Argmax-of-Q policy sharing the online network's weights."""
+        return greedy_policy(self.q_net)
+
+    def on_batch(self, frames: int) -> None:
+        """Anneal epsilon by the ``frames`` just collected."""
+        self.egreedy.step(frames)
+
+    @property
+    def epsilon(self) -> float:
+        return float(self.egreedy.eps)
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """Store ``batch`` (N, T) in the replay buffer; after ``learning_starts`` frames run
+        ``updates_per_batch`` gradient steps. Returns mean loss and diagnostics."""
+        s = self.settings
+        flat = batch.select(*KEYS).reshape(-1)
+        flat.set(("next", "reward"), flat.get(("next", "reward")) * s.reward_scale)
+        self.buffer.extend(flat)
+        self.frames_seen += flat.numel()
+        logs = {"train/epsilon": self.epsilon}
+        if self.frames_seen < max(s.learning_starts, s.batch_size):
+            return logs
+        total = torch.zeros((), device=self.device)
+        for _ in range(s.updates_per_batch):
+            mb = self.buffer.sample()
+            loss = self.loss(mb)["loss"]
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if s.max_grad_norm is not None:
+                torch.nn.utils.clip_grad_norm_(self.q_net.parameters(), s.max_grad_norm)
+            self.optimizer.step()
+            self.target_updater.step()
+            total = total + loss.detach()
+        mean = total / s.updates_per_batch
+        check_finite({"loss": mean}, [self.q_net])
+        logs["loss/td"] = float(mean)
+        if "chosen_action_value" in batch.keys():  # Q of the actions taken while collecting
+            logs["train/q_value"] = float(batch.get("chosen_action_value").mean())
+        return logs
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.q_net.state_dict(),
+            "target_model": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "exploration": self.egreedy.state_dict(),
+            "frames_seen": self.frames_seen,
+        }
+
+    def load_state_dict(self, payload: dict[str, Any]) -> None:
+        self.q_net.load_state_dict(payload["model"])
+        self.loss.load_state_dict(payload["target_model"])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.egreedy.load_state_dict(payload["exploration"])
+        self.frames_seen = int(payload.get("frames_seen", 0))

@@ -1,0 +1,126 @@
+"""PPO from TorchRL parts: ProbabilisticActor, ValueOperator, GAE, ClipPPOLoss and a minibatch buffer."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer, TensorSpec
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
+from hybridnav.training.config import ModelSettings, PPOSettings
+from hybridnav.training.optim import check_finite, make_optimizer
+
+# ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
+LOSS_TERMS = {
+    "loss_objective": "loss/objective",
+    "loss_critic": "loss/critic",
+    "loss_entropy": "loss/entropy",
+}
+# What ClipPPOLoss reads from a minibatch; the rest of the batch (next observations, ...) is not copied.
+LOSS_KEYS = ("observation", "action", "action_log_prob", "advantage", "value_target", "state_value")
+DIAGNOSTICS = {
+    "entropy": "train/entropy",
+    "clip_fraction": "train/clip_fraction",
+    "kl_approx": "train/approx_kl",
+}
+
+
+class PPO:
+    """Clipped PPO on the paper's MLP actor and critic.
+
+    One :meth:`update` takes a collected batch (N envs, T steps), computes GAE advantages once, then
+    runs ``epochs`` passes of ``frames_per_batch / minibatch_size`` minibatches drawn without
+    replacement.
+    """
+
+    def __init__(
+        self,
+        settings: PPOSettings,
+        model: ModelSettings,
+        obs_shape: Sequence[int],
+        action_spec: TensorSpec,
+        frames_per_batch: int,
+        device: torch.device,
+    ):
+        self.settings = s = settings
+        self.name = s.name
+        self.device = device
+        self.actor_net = build_network(model, obs_shape, NUM_ACTIONS).to(device)
+        self.critic_net = build_network(model, obs_shape, 1).to(device)
+        self.policy = ppo_actor(self.actor_net, action_spec)  # the collector's (sampling) policy
+        self.critic = ppo_critic(self.critic_net)
+        self.advantage = GAE(gamma=s.gamma, lmbda=s.gae_lambda, value_network=self.critic, average_gae=False)
+        self.loss = ClipPPOLoss(
+            self.policy,
+            self.critic,
+            clip_epsilon=s.clip_epsilon,
+            entropy_bonus=s.entropy_coef > 0,
+            entropy_coeff=s.entropy_coef,
+            critic_coeff=s.critic_coef,
+            loss_critic_type=s.critic_loss,
+            normalize_advantage=s.normalize_advantage,
+        )
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(frames_per_batch, device=device),
+            sampler=SamplerWithoutReplacement(),
+            batch_size=s.minibatch_size,
+        )
+        self.minibatches = frames_per_batch // s.minibatch_size
+        self.optimizer = make_optimizer(s.optimizer, self.loss.parameters(), s.lr)
+
+    def greedy(self):
+        """Argmax-of-logits policy sharing the actor's weights."""
+        return greedy_policy(self.actor_net)
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One PPO update on ``batch`` (N, T); returns mean loss terms and diagnostics."""
+        s = self.settings
+        batch = batch.exclude("logits")
+        batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
+        with torch.no_grad():
+            self.advantage(batch)
+        self.buffer.empty()
+        self.buffer.extend(batch.select(*LOSS_KEYS, strict=False).reshape(-1))
+        sums: dict[str, torch.Tensor] = {}
+        steps = 0
+        for _ in range(s.epochs):
+            for _ in range(self.minibatches):
+                mb = self.buffer.sample()
+                out = self.loss(mb)
+                total = sum(out[k] for k in LOSS_TERMS if k in out.keys())
+                self.optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                if s.max_grad_norm is not None:
+                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), s.max_grad_norm)
+                self.optimizer.step()
+                for k in (*LOSS_TERMS, *DIAGNOSTICS):
+                    if k in out.keys():
+                        v = out[k].detach().float().mean()
+                        sums[k] = sums[k] + v if k in sums else v
+                steps += 1
+        means = {k: v / steps for k, v in sums.items()}
+        check_finite({k: v for k, v in means.items() if k in LOSS_TERMS}, [self.actor_net, self.critic_net])
+        names = {**LOSS_TERMS, **DIAGNOSTICS}
+        logs = {names[k]: float(v) for k, v in means.items()}
+        logs["loss/total"] = sum(logs[LOSS_TERMS[k]] for k in LOSS_TERMS if k in means)
+        return logs
+
+    def on_batch(self, frames: int) -> None:
+        """Called after every collected batch (nothing to anneal for PPO)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.actor_net.state_dict(),
+            "critic": self.critic_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
+
+    def load_state_dict(self, payload: dict[str, Any]) -> None:
+        self.actor_net.load_state_dict(payload["model"])
+        self.critic_net.load_state_dict(payload["critic"])
+        self.optimizer.load_state_dict(payload["optimizer"])

@@ -1,0 +1,282 @@
+"""The training loop: config -> env + collector -> algorithm updates -> logs, evals, checkpoints.
+
+:func:`train` is what ``train.py`` calls; it is importable and runs without Hydra's CLI (pass a
+composed config and a run directory).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector, MultiSyncCollector
+
+from hybridnav.config import WorldSettings
+from hybridnav.env import GridNavEnv
+from hybridnav.models import action_spec
+from hybridnav.training.algorithms import build_algorithm
+from hybridnav.training.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
+from hybridnav.training.config import RunSettings, run_settings
+from hybridnav.training.evaluate import GreedyEvaluator
+from hybridnav.training.metrics import EpisodeTracker
+from hybridnav.training.monitor import Monitor, flatten
+from hybridnav.training.optim import DivergedError
+
+log = logging.getLogger("hybridnav.train")
+
+# Config nodes that may change when resuming (budget, cadence, device, logging); all else must match.
+RESUMABLE_NODES = ("train", "logger")
+
+
+@dataclass
+class TrainResult:
+    frames: int  #: env steps trained on (including those before a resume)
+    batches: int
+    best_eval_success: float | None
+    last_eval_success: float | None
+    checkpoint: Path  #: checkpoints/last.pt
+    stopped_by: str | None = None  #: "SIGINT" / "SIGTERM" when a signal ended the run early
+
+
+class StopRequest:
+    """SIGINT / SIGTERM set a flag; the loop checkpoints and stops after the current batch.
+
+    A second signal of either kind gets the default behaviour (immediate exit).
+    """
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.signal_name = signal.Signals(signum).name
+        log.warning("%s: writing a checkpoint after this batch (send again to abort)", self.signal_name)
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def __bool__(self) -> bool:
+        return self.signal_name is not None
+
+
+def _ignore_sigint() -> None:
+    """Collector worker init: the trainer process handles Ctrl-C and shuts workers down."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def obs_shape_of(world: WorldSettings) -> list[int]:
+    """One observation's shape, ``[2 * N_t, S, S]``."""
+    return [2 * world.fov.stack, world.fov.size, world.fov.size]
+
+
+def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[int], path: Path) -> None:
+    """The checkpoint must come from the same experiment: obs shape, algo, model and every config
+    key outside ``train`` / ``logger``. Raises ``ValueError`` naming the file and the keys."""
+    stored_shape = list(payload["obs_shape"])
+    if stored_shape != obs_shape:
+        raise ValueError(
+            f"cannot resume from {path}: its observation shape is {stored_shape}, this config gives "
+            f"{obs_shape} (fov.size / fov.stack differ)"
+        )
+    now = {k: v for k, v in flatten(config).items() if k.split(".")[0] not in RESUMABLE_NODES}
+    then = {k: v for k, v in flatten(payload["config"]).items() if k.split(".")[0] not in RESUMABLE_NODES}
+    diff = sorted(k for k in set(now) | set(then) if now.get(k, "<unset>") != then.get(k, "<unset>"))
+    if diff:
+        shown = ", ".join(f"{k}={then.get(k, '<unset>')!r} (now {now.get(k, '<unset>')!r})" for k in diff[:6])
+        what = "model" if any(k.startswith(("model.", "algo.")) for k in diff) else "experiment config"
+        more = f" and {len(diff) - 6} more" if len(diff) > 6 else ""
+        raise ValueError(
+            f"cannot resume from {path}: the {what} differs from the checkpoint's: {shown}{more}. "
+            "Resume with the original overrides (stored in the checkpoint's 'config'); only train.* and "
+            "logger.* may change."
+        )
+
+
+def _make_collector(settings: RunSettings, policy: Any, env_seed: int, device: torch.device):
+    t = settings.train
+    if t.collector == "single":
+        env = GridNavEnv(replace(settings.world, seed=env_seed), num_envs=t.num_envs, device=device)
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=t.frames_per_batch,
+            total_frames=-1,
+            device=device,
+            auto_register_policy_transforms=False,  # the MLP policies need no env transforms
+        )
+    world = settings.world
+    factories = [
+        functools.partial(GridNavEnv, replace(world, seed=env_seed + i), num_envs=t.num_envs, device=device)
+        for i in range(t.num_workers)
+    ]
+    return MultiSyncCollector(
+        factories,
+        policy,
+        frames_per_batch=t.frames_per_batch,
+        total_frames=-1,
+        device=device,
+        cat_results=0,
+        init_fn=_ignore_sigint,
+        auto_register_policy_transforms=False,
+    )
+
+
+def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
+    """Train as ``cfg`` (the composed root config) says, writing everything under ``run_dir``.
+
+    Raises:
+        ValueError / FileNotFoundError: bad config or resume file, before any training starts.
+        DivergedError: a loss or parameter became NaN/inf (the last good checkpoint is kept).
+    """
+    config = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+    config.pop("hydra", None)
+    settings = run_settings(config)
+    t = settings.train
+    run_dir = Path(run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    obs_shape = obs_shape_of(settings.world)
+
+    resume = None
+    if t.resume is not None:
+        resume_path = Path(t.resume)
+        resume = load_checkpoint(resume_path)
+        check_resume(resume, config, obs_shape, resume_path)
+
+    device = torch.device(t.device)
+    if t.num_threads is not None:
+        torch.set_num_threads(t.num_threads)
+    torch.manual_seed(settings.seed)
+    env_seed = settings.seed
+
+    # Create the algorithm (networks, loss, optimizer, buffer)
+    evaluator = GreedyEvaluator(settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device)
+    algo = build_algorithm(settings, obs_shape, action_spec(device), device)
+    frames, batches, best, last_eval = 0, 0, None, None
+    if resume is not None:
+        algo.load_state_dict(resume)
+        frames, batches = int(resume["frames"]), int(resume.get("batches", 0))
+        best = resume.get("best_eval_success")
+        torch.set_rng_state(resume["rng"]["torch"])
+        env_seed = int(torch.randint(2**31 - 1, (1,)))  # fresh worlds, reproducible from the checkpoint
+        log.info("resumed from %s at frame %d", t.resume, frames)
+
+    def payload() -> dict[str, Any]:
+        return {
+            "format": FORMAT_VERSION,
+            "algo": settings.algo.name,
+            **algo.state_dict(),
+            "config": config,
+            "frames": frames,
+            "batches": batches,
+            "best_eval_success": best,
+            "obs_shape": obs_shape,
+            "num_actions": 5,
+            "rng": {"torch": torch.get_rng_state()},
+        }
+
+    total_batches = math.ceil(t.total_frames / t.frames_per_batch)
+    total_frames = total_batches * t.frames_per_batch
+    if frames >= total_frames:
+        raise ValueError(
+            f"config key 'train.total_frames' ({t.total_frames}) is not above the {frames} frames of "
+            f"checkpoint {t.resume}; raise it to train further"
+        )
+
+    # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
+    collector = _make_collector(settings, algo.policy, env_seed, device)
+    monitor = Monitor(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
+    monitor.log_config(config, ("eval/success_rate", "train/success_rate"))
+    tracker = EpisodeTracker()
+    last_path = ckpt_dir / "last.pt"
+    next_eval = frames + t.eval_every if t.eval_every else None
+    next_ckpt = frames + t.checkpoint_every if t.checkpoint_every else None
+    greedy = algo.greedy()
+    stopped_by = None
+
+    def evaluate() -> None:
+        nonlocal best, last_eval
+        result = evaluator.run(greedy, image=t.eval_image)
+        last_eval = result.success_rate
+        monitor.scalars(
+            {
+                "eval/success_rate": result.success_rate,
+                "eval/collision_rate": result.collision_rate,
+                "eval/episode_reward": result.episode_reward,
+                "eval/episode_length": result.episode_length,
+            },
+            frames,
+        )
+        if result.image is not None:
+            monitor.image("eval/episode", result.image, frames)
+        if best is None or result.success_rate > best:
+            best = result.success_rate
+            save_checkpoint(ckpt_dir / "best.pt", payload())
+
+    log.info(
+        "training %s for %d frames (%d batches of %d) on %s, run dir %s",
+        settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
+    )  # fmt: skip
+    try:
+        with StopRequest() as stop:
+            tick = time.perf_counter()
+            iterator = iter(collector)
+            while frames < total_frames:
+                batch = next(iterator)
+                t_collected = time.perf_counter()
+                n = batch.numel()
+                logs = tracker.update(batch)
+                algo.on_batch(n)
+                try:
+                    logs.update(algo.update(batch))
+                except DivergedError as err:
+                    kept = f"last good checkpoint: {last_path}" if last_path.exists() else "no checkpoint yet"
+                    raise DivergedError(f"training diverged at frame {frames}: {err}; {kept}") from err
+                if t.collector == "multi":
+                    collector.update_policy_weights_()
+                frames += n
+                batches += 1
+                now = time.perf_counter()
+                logs["train/fps"] = n / (now - tick)
+                logs["time/collect_fps"] = n / max(t_collected - tick, 1e-9)
+                logs["time/update_fps"] = n / max(now - t_collected, 1e-9)
+                monitor.scalars(logs, frames)
+                if next_eval is not None and frames >= next_eval and frames < total_frames:
+                    next_eval += t.eval_every * math.ceil((frames - next_eval + 1) / t.eval_every)
+                    evaluate()
+                if next_ckpt is not None and frames >= next_ckpt:
+                    next_ckpt += t.checkpoint_every * math.ceil((frames - next_ckpt + 1) / t.checkpoint_every)
+                    save_checkpoint(last_path, payload())
+                monitor.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
+                if stop:
+                    stopped_by = stop.signal_name
+                    break
+                tick = time.perf_counter()
+            if stopped_by is None:
+                evaluate()
+            save_checkpoint(last_path, payload())
+    finally:
+        collector.shutdown()
+        monitor.close()
+    if stopped_by:
+        log.warning("stopped by %s at frame %d; checkpoint %s", stopped_by, frames, last_path)
+    else:
+        log.info("done: %d frames, eval success %.1f%% (best %.1f%%)", frames, 100 * last_eval, 100 * best)
+    return TrainResult(frames, batches, best, last_eval, last_path, stopped_by)

@@ -1,0 +1,25 @@
+"""Train a local planner: ``python train.py [group=option ...] [key=value ...]`` (see docs/training.md)."""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from hybridnav.training import train
+
+EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
+
+
+@hydra.main(config_path="conf", config_name="config", version_base=None)
+def main(cfg: DictConfig) -> float | None:
+    result = train(cfg, HydraConfig.get().runtime.output_dir)
+    if result.stopped_by is not None and HydraConfig.get().mode.name == "RUN":
+        sys.exit(EXIT_CODES[result.stopped_by])
+    return result.best_eval_success  # the sweep objective
+
+
+if __name__ == "__main__":
+    main()
