@@ -28,6 +28,7 @@ class MapSettings:
     path: str | None = None  #: MovingAI ``.map`` file (``map=movingai``)
     pool_size: int = 1024  #: worlds generated ahead of time, in one batch
     pool_reuse: int = 32  #: episodes per world before the pool is regenerated
+    prefetch: bool = True  #: generate the next pool in a background thread
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,7 @@ def env_settings(cfg: Any) -> WorldSettings:
     f = _section(cfg, "fov", FovSettings)
     seed = cfg.get("seed", 0) if cfg is not None else 0
 
+    _check_type("map.prefetch", m.prefetch, bool)
     if m.kind not in MAP_KINDS:
         raise ValueError(f"config key 'map.kind' must be one of {MAP_KINDS}, got {m.kind!r}")
     for key in ("pool_size", "pool_reuse"):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from hybridnav.planning.batched import bfs_to_targets, bfs_waves, descend, pack, unpack
+from hybridnav.planning.batched import PackedGrids, reachable, shortest_paths_packed
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -99,6 +99,20 @@ def _pad_to(x: torch.Tensor, length: int) -> torch.Tensor:
     return torch.cat([x, x[..., -1:].expand(*x.shape[:-1], length - x.shape[-1])], dim=-1)
 
 
+def _paths_chunked(
+    grids: PackedGrids, start: torch.Tensor, goal: torch.Tensor, chunk: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shortest paths (M, L) and their move counts (M,), ``chunk`` searches at a time."""
+    paths, moves, workspace = [], [], []
+    for i in range(0, start.shape[0], chunk):
+        sl = slice(i, i + chunk)
+        p, d = shortest_paths_packed(grids[sl], start[sl], goal[sl], workspace)
+        paths.append(p)
+        moves.append(d)
+    lmax = max(p.shape[1] for p in paths)
+    return torch.cat([_pad_to(p, lmax) for p in paths]), torch.cat(moves)
+
+
 def generate_worlds(
     count: int,
     num_obstacles: int,
@@ -109,7 +123,7 @@ def generate_worlds(
     density: float = 0.0,
     fixed_map: np.ndarray | torch.Tensor | None = None,
     device: torch.device | str = "cpu",
-    chunk_cells: int = 24_000_000,
+    wave_bytes: int = 96 * 2**20,
 ) -> Worlds:
     """Generate ``count`` solvable worlds.
 
@@ -142,8 +156,7 @@ def generate_worlds(
         if not bool(free.view(n, -1).any(1).all()):
             raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
         g = _sample_cells(free.reshape(n, -1), 1, generator).squeeze(1)
-        _, reached = bfs_waves(free, g)
-        c = unpack(reached, width).reshape(n, -1)
+        c = reachable(PackedGrids.from_free(free), g)
         ok = c.sum(1) >= need
         blocked[todo] = maps
         goal[todo] = g
@@ -165,35 +178,17 @@ def generate_worlds(
     ob_start = cells[:, 1 : 1 + num_obstacles]
     ob_goal = cells[:, 1 + num_obstacles :]
 
-    free = ~blocked
-    free_w = pack(free)  # (P, H, Wd) packed once, shared by the robot's and the obstacles' searches
-    # Robot guidance, chunked to bound the memory of the stored waves.
-    per_problem = height * ((width + 62) // 63) * 8 * (height + width) * 2
-    chunk = max(1, chunk_cells * 8 // max(per_problem, 1))
-    paths, lens = [], []
-    for i in range(0, count, chunk):
-        sl = slice(i, i + chunk)
-        waves, dist = bfs_to_targets(free_w[sl], goal[sl], start[sl], width=width)
-        paths.append(descend(waves, start[sl], dist, width))
-        lens.append(dist)
-    path_len = torch.cat(lens)
-    lmax = int(path_len.max()) + 1
-    path = torch.cat([_pad_to(p, lmax) for p in paths])
+    grids = PackedGrids.from_free(~blocked)  # packed once, shared by the robot's and obstacles' searches
+    # Stored BFS waves cost about (H + W) * 2 * (H + 2) * Wd * 8 bytes per search: bound them per chunk.
+    per_search = 2 * (height + width + 4) * (height + 2) * grids.words.shape[-1] * 8
+    chunk = max(1, wave_bytes // per_search)
+    path, path_len = _paths_chunked(grids, start, goal, chunk)
 
     k = num_obstacles
     if k:
-        m = count * k
-        of = free_w.unsqueeze(1).expand(count, k, *free_w.shape[1:]).reshape(m, *free_w.shape[1:])
-        os_, og = ob_start.reshape(m), ob_goal.reshape(m)
-        r_paths, r_lens = [], []
-        for i in range(0, m, chunk):
-            sl = slice(i, i + chunk)
-            waves, dist = bfs_to_targets(of[sl], og[sl], os_[sl], width=width)
-            r_paths.append(descend(waves, os_[sl], dist, width))
-            r_lens.append(dist + 1)
-        rmax = max(p.shape[1] for p in r_paths)
-        routes = torch.cat([_pad_to(p, rmax) for p in r_paths]).view(count, k, rmax)
-        route_len = torch.cat(r_lens).view(count, k)
+        routes, moves = _paths_chunked(grids.repeat_each(k), ob_start.reshape(-1), ob_goal.reshape(-1), chunk)
+        routes = routes.view(count, k, -1)
+        route_len = (moves + 1).view(count, k)
     else:
         routes = torch.zeros(count, 0, 2, dtype=torch.int64, device=device)
         route_len = torch.zeros(count, 0, dtype=torch.int64, device=device)

@@ -6,3 +6,5 @@ width: null
 static_density: null
 pool_size: 1024
 pool_reuse: 32
+# Generate the next pool in a background thread while this one is played.
+prefetch: true

@@ -9,3 +9,5 @@ path: null
 # regenerated. pool_reuse: 1 gives every episode a never-seen world.
 pool_size: 1024
 pool_reuse: 32
+# Generate the next pool in a background thread while this one is played.
+prefetch: true

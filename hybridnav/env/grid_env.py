@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -157,6 +158,50 @@ class GridNavEnv(EnvBase):
             device=self.device,
         )
 
+    def _generate(self, seed: int) -> Worlds:
+        s = self.settings
+        gen = torch.Generator(device=self.device)
+        gen.manual_seed(seed)
+        return generate_worlds(
+            s.map.pool_size,
+            self.num_obstacles,
+            gen,
+            height=self.height,
+            width=self.width,
+            density=s.map.static_density if self.fixed_map is None else 0.0,
+            fixed_map=self.fixed_map,
+            device=self.device,
+        )
+
+    def _next_worlds(self) -> Worlds:
+        """The next pool. With ``map.prefetch`` the one after it is generated in a background thread
+        while this one is played (torch kernels release the GIL, so it runs on a spare core). Each
+        pool has its own seed drawn from the env's generator, so rollouts stay reproducible."""
+        pending = getattr(self, "_pending", None)
+        fresh = pending.result() if pending is not None else self._generate(self._pool_seed())
+        self._pending = None
+        if self.settings.map.prefetch:
+            if getattr(self, "_executor", None) is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
+            self._pending = self._executor.submit(self._generate, self._pool_seed())
+        return fresh
+
+    def _pool_seed(self) -> int:
+        return int(torch.randint(0, 2**62, (1,), generator=self.rng, device=self.device))
+
+    def _cancel_prefetch(self) -> None:
+        pending = getattr(self, "_pending", None)
+        if pending is not None:
+            pending.cancel() or pending.result()  # let a running generation finish, then drop it
+        self._pending = None
+
+    def close(self, *args: Any, **kwargs: Any) -> None:
+        self._cancel_prefetch()
+        if getattr(self, "_executor", None) is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+        super().close(*args, **kwargs)
+
     def _new_pool(self) -> None:
         """Generate a fresh pool of worlds; running episodes keep theirs (appended to the pool)."""
         s = self.settings
@@ -166,16 +211,7 @@ class GridNavEnv(EnvBase):
                 return
             fresh = self._given
         else:
-            fresh = generate_worlds(
-                s.map.pool_size,
-                self.num_obstacles,
-                self.rng,
-                height=self.height,
-                width=self.width,
-                density=s.map.static_density if self.fixed_map is None else 0.0,
-                fixed_map=self.fixed_map,
-                device=self.device,
-            )
+            fresh = self._next_worlds()
         running = hasattr(self, "world_id")
         self.worlds: Worlds = Worlds.cat(fresh, self.worlds.take(self.world_id)) if running else fresh
         w, h, p = self.worlds, self.half, self.worlds.size
@@ -376,6 +412,7 @@ class GridNavEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         seed = int(seed) if seed is not None else 0
         self._seed_value = seed
+        self._cancel_prefetch()
         self.rng.manual_seed(seed)
         if hasattr(self, "world_id"):
             del self.world_id  # a reseeded pool starts from scratch

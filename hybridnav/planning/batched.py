@@ -1,23 +1,27 @@
 """Batched shortest paths on many grids at once (torch, no TorchRL).
 
-Breadth-first search from a source cell, run for M grids in parallel on bit-packed rows: each row of
-W cells is stored as ``ceil(W / 63)`` int64 words holding 63 cells each (bit 63 stays clear, so right
-shifts are logical). One BFS wave is a handful of shifts, ORs and ANDs on an (M, H, Wd) tensor, so a
-50 x 50 grid costs 50 words per wave instead of 2500 bytes.
+Breadth-first search from a source cell, run for M grids in parallel on bit-packed rows: each row is
+stored as ``ceil((W + 2) / 63)`` int64 words holding 63 cells each (bit 63 stays clear, so right
+shifts are logical). Grids get a one-cell blocked border, so neighbours never leave the array. One
+BFS wave is a handful of shifts, ORs and ANDs on an (M, H + 2, Wd) tensor: a 50 x 50 grid costs 52
+words per wave instead of 2500 bytes.
 
 The frontier of every wave is kept, so a shortest path from any cell back to the source is read off by
 stepping to a neighbour in the previous wave. With 4-connected unit costs this is an optimal path, the
 same length as A* with the Manhattan heuristic returns (``tests/test_planning_batched.py`` checks it
-against :func:`hybridnav.planning.astar`).
+against :func:`hybridnav.planning.astar`). Neighbours are tried in the order up, down, left, right.
 
-Cells are addressed by flat index ``row * W + col`` throughout.
+Public functions take and return flat cell indices ``row * W + col`` of the unpadded grid.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 BITS = 63  # cells per int64 word; bit 63 unused so values stay non-negative
+CHECK_EVERY = 4  # waves between (synchronising) checks for the stop condition
 
 
 def num_words(width: int) -> int:
@@ -25,15 +29,15 @@ def num_words(width: int) -> int:
 
 
 def pack(grid: torch.Tensor) -> torch.Tensor:
-    """Pack a bool grid (M, H, W) into int64 words (M, H, Wd)."""
+    """Pack a bool grid (M, H, W) into int64 words (M, H, ceil(W / 63))."""
     m, h, w = grid.shape
     wd = num_words(w)
     out = torch.zeros(m, h, wd, dtype=torch.int64, device=grid.device)
     bits = grid.to(torch.int64)
-    for j in range(wd):  # one pass per word: shift each cell to its bit and OR them together
+    for j in range(wd):  # one pass per word: shift each cell to its bit and add (distinct bits)
         cols = bits[..., j * BITS : (j + 1) * BITS]
         shifts = torch.arange(cols.shape[-1], dtype=torch.int64, device=grid.device)
-        out[..., j] = (cols << shifts).sum(-1)  # distinct bits, so the sum is an OR
+        out[..., j] = (cols << shifts).sum(-1)
     return out
 
 
@@ -45,9 +49,50 @@ def unpack(words: torch.Tensor, width: int) -> torch.Tensor:
     return bits.view(m, h, wd * BITS)[..., :width].bool()
 
 
-def _dilate(x: torch.Tensor) -> torch.Tensor:
-    """4-neighbourhood of the set ``x`` (M, H, Wd) plus ``x`` itself, before masking."""
-    out = x | (x << 1) | (x >> 1)
+@dataclass
+class PackedGrids:
+    """M grids with a blocked border, bit-packed: ``words`` (M, H + 2, Wd) int64, 1 = free."""
+
+    words: torch.Tensor
+    height: int
+    width: int
+
+    @staticmethod
+    def from_free(free: torch.Tensor) -> PackedGrids:
+        """From a bool grid (M, H, W), True where passable."""
+        m, h, w = free.shape
+        padded = torch.zeros(m, h + 2, w + 2, dtype=torch.bool, device=free.device)
+        padded[:, 1:-1, 1:-1] = free
+        return PackedGrids(pack(padded), h, w)
+
+    def repeat_each(self, k: int) -> PackedGrids:
+        """Each grid k times in a row (M * k grids), e.g. one per obstacle of a world."""
+        m, hp, wd = self.words.shape
+        words = self.words.unsqueeze(1).expand(m, k, hp, wd).reshape(m * k, hp, wd)
+        return PackedGrids(words, self.height, self.width)
+
+    def __getitem__(self, sl: slice) -> PackedGrids:
+        return PackedGrids(self.words[sl], self.height, self.width)
+
+    def to_padded(self, cell: torch.Tensor) -> torch.Tensor:
+        return (cell // self.width + 1) * (self.width + 2) + cell % self.width + 1
+
+    def from_padded(self, cell: torch.Tensor) -> torch.Tensor:
+        return (cell // (self.width + 2) - 1) * self.width + cell % (self.width + 2) - 1
+
+
+def _word_index(cell: torch.Tensor, wp: int, wd: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(word offset within a grid, bit) of padded flat cells."""
+    c = cell % wp
+    return (cell // wp) * wd + c // BITS, c % BITS
+
+
+def _dilate(x: torch.Tensor, out: torch.Tensor, tmp: torch.Tensor) -> torch.Tensor:
+    """4-neighbourhood of the set ``x`` (M, Hp, Wd), plus ``x`` itself, written into ``out``
+    (``tmp`` is scratch of the same shape; no allocation in the BFS loop)."""
+    torch.bitwise_left_shift(x, 1, out=out)
+    out |= torch.bitwise_right_shift(x, 1, out=tmp)
+    out |= x
     if x.shape[-1] > 1:  # carries across words
         out[..., 1:] |= (x[..., :-1] >> (BITS - 1)) & 1
         out[..., :-1] |= (x[..., 1:] & 1) << (BITS - 1)
@@ -56,149 +101,145 @@ def _dilate(x: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _bit_at(words: torch.Tensor, cell: torch.Tensor, width: int) -> torch.Tensor:
-    """Bit of ``words`` (M, H, Wd) at flat cells ``cell`` (M,) -> (M,) bool."""
-    m, h, wd = words.shape
-    r, c = cell // width, cell % width
-    flat = words.reshape(m, h * wd)
-    w = flat.gather(1, (r * wd + c // BITS).unsqueeze(1)).squeeze(1)
-    return ((w >> (c % BITS)) & 1).bool()
-
-
 def _bfs(
-    free: torch.Tensor,
+    grids: PackedGrids,
     source: torch.Tensor,
     targets: torch.Tensor | None = None,
-    max_waves: int | None = None,
-    width: int | None = None,
+    workspace: list[torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Breadth-first waves from ``source`` on each grid.
+    """Waves (D, M, Hp, Wd) from ``source`` (M,) unpadded cells, and the reached set (M, Hp, Wd).
 
-    Args:
-        free: (M, H, W) bool, True where passable, or the same already packed, (M, H, Wd) int64
-            with ``width`` given.
-        source: (M,) long flat cells (must be free).
-        targets: optional (M,) long flat cells; the search stops once every target is reached
-            (otherwise it runs until the frontier is empty everywhere).
-        max_waves: optional cap on the number of waves.
-
-    Returns:
-        waves: (D, M, H, Wd) int64, wave ``d`` holding the cells at distance exactly ``d``.
-        reached: (M, H, Wd) int64, every cell reached (the source's connected component when the
-            search ran to completion).
+    Wave ``d`` holds the cells at distance exactly ``d``. The search runs until the frontier is empty
+    everywhere or, with ``targets``, until every target has been reached. ``workspace`` (a list
+    holding one flat int64 buffer, grown as needed) lets consecutive searches reuse the wave memory
+    instead of faulting in fresh pages each time; the returned waves then alias it.
     """
-    if free.dtype == torch.bool:
-        m, h, w = free.shape
-        free_w = pack(free)
-    else:
-        assert width is not None, "packed grids need their width"
-        (m, h, _), w, free_w = free.shape, width, free
-    frontier = torch.zeros_like(free_w)
-    r, c = source // w, source % w
-    frontier.view(m, -1).scatter_(
-        1, (r * free_w.shape[-1] + c // BITS).unsqueeze(1), (torch.ones_like(c) << (c % BITS)).unsqueeze(1)
-    )
-    frontier &= free_w
-    reached = frontier.clone()
-    waves = [frontier]
-    limit = max_waves if max_waves is not None else h * w
-    target_dist = None
+    free = grids.words
+    m, hp, wd = free.shape
+    wp = grids.width + 2
+    src = grids.to_padded(source)
+    word, bit = _word_index(src, wp, wd)
+    frontier = torch.zeros_like(free)
+    frontier.view(m, -1).scatter_(1, word.unsqueeze(1), (torch.ones_like(bit) << bit).unsqueeze(1))
+    frontier &= free
+    avail = free & ~frontier  # free and not reached yet
+    cap = 2 * (grids.height + grids.width) + 8
+    waves = _buffer(workspace, cap * m * hp * wd, free.device).view(cap, m, hp, wd)
+    waves[0] = frontier
+    out, tmp = torch.empty_like(free), torch.empty_like(free)
     if targets is not None:
-        target_dist = torch.where(_bit_at(reached, targets, w), 0, -1)
-    for d in range(1, limit + 1):
-        if target_dist is not None and bool((target_dist >= 0).all()):
-            break
-        frontier = _dilate(frontier) & free_w & ~reached
-        if not bool(frontier.any()):
-            break
-        reached |= frontier
-        waves.append(frontier)
-        if target_dist is not None:
-            target_dist = torch.where((target_dist < 0) & _bit_at(frontier, targets, w), d, target_dist)
-    return torch.stack(waves), reached, target_dist
+        t_word, t_bit = _word_index(grids.to_padded(targets), wp, wd)
+        t_flat = avail.view(m, -1)
+    d = 0
+    limit = grids.height * grids.width
+    while d < limit:
+        d += 1
+        if d >= waves.shape[0]:  # grow the buffer
+            waves = torch.cat([waves, torch.empty_like(waves)])
+            if workspace is not None:
+                workspace[0] = waves.view(-1)
+        frontier = torch.bitwise_and(_dilate(frontier, out, tmp), avail, out=waves[d])
+        avail ^= frontier
+        if d % CHECK_EVERY == 0:
+            if targets is not None:
+                still = ((t_flat.gather(1, t_word.unsqueeze(1)).squeeze(1) >> t_bit) & 1).bool()
+                if not bool(still.any()):  # every target left "avail": reached (or never free)
+                    break
+            if not bool(frontier.any()):
+                break
+    waves = waves[: d + 1]
+    return waves, free & ~avail
 
 
-def bfs_waves(
-    free: torch.Tensor,
-    source: torch.Tensor,
-    targets: torch.Tensor | None = None,
-    max_waves: int | None = None,
-    width: int | None = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Breadth-first waves and reached set; see :func:`_bfs`."""
-    waves, reached, _ = _bfs(free, source, targets, max_waves, width)
-    return waves, reached
+def _buffer(workspace: list[torch.Tensor] | None, numel: int, device: torch.device) -> torch.Tensor:
+    if workspace is None:
+        return torch.empty(numel, dtype=torch.int64, device=device)
+    if not workspace or workspace[0].numel() < numel:
+        workspace[:] = [torch.empty(numel, dtype=torch.int64, device=device)]
+    return workspace[0][:numel]
 
 
-def bfs_to_targets(
-    free: torch.Tensor, source: torch.Tensor, targets: torch.Tensor, width: int | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Waves from ``source`` until every target is reached, and each target's distance (M,), -1 if
-    unreachable; see :func:`_bfs`."""
-    waves, _, dist = _bfs(free, source, targets, None, width)
-    return waves, dist
-
-
-def wave_distance(waves: torch.Tensor, cell: torch.Tensor, width: int) -> torch.Tensor:
-    """Distance (M,) long of ``cell`` (M,) from the source, -1 where unreached."""
-    d_total = waves.shape[0]
-    hits = torch.stack([_bit_at(waves[d], cell, width) for d in range(d_total)])  # (D, M)
-    found = hits.any(0)
+def _distance(waves: torch.Tensor, grids: PackedGrids, cell: torch.Tensor) -> torch.Tensor:
+    """Distance (M,) of unpadded cells from the source, -1 where not reached."""
+    d_total, m, hp, wd = waves.shape
+    word, bit = _word_index(grids.to_padded(cell), grids.width + 2, wd)
+    flat = waves.view(d_total, m * hp * wd)
+    idx = (torch.arange(m, device=cell.device) * (hp * wd) + word).unsqueeze(0).expand(d_total, m)
+    hits = ((flat.gather(1, idx) >> bit) & 1).bool()  # (D, M)
     dist = hits.to(torch.int64).argmax(0)
-    return torch.where(found, dist, torch.full_like(dist, -1))
+    return torch.where(hits.any(0), dist, -1)
 
 
-# Neighbour order for the descent: up, down, left, right (deterministic tie-break).
-_MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
-
-
-def descend(waves: torch.Tensor, start: torch.Tensor, dist: torch.Tensor, width: int) -> torch.Tensor:
-    """Shortest paths from ``start`` back to the BFS source.
-
-    Args:
-        waves: (D, M, H, Wd) from :func:`bfs_waves`.
-        start: (M,) long flat cells.
-        dist: (M,) long distances of ``start`` (>= 0 everywhere).
-
-    Returns:
-        paths: (M, Lmax) long flat cells, ``paths[i, :dist[i] + 1]`` running from ``start[i]`` to the
-        source; positions past the end repeat the source.
-    """
-    d_total, m, h, wd = waves.shape
-    flat = waves.reshape(-1)
+def _descend(
+    waves: torch.Tensor, grids: PackedGrids, start: torch.Tensor, dist: torch.Tensor
+) -> torch.Tensor:
+    """Shortest paths (M, max dist + 1) of unpadded cells from ``start`` to the source, padded with it."""
+    d_total, m, hp, wd = waves.shape
+    wp = grids.width + 2
+    flat = waves.view(-1)
+    offsets = torch.tensor([-wp, wp, -1, 1], device=start.device)  # up, down, left, right
+    grid_base = (torch.arange(m, device=start.device) * (hp * wd)).unsqueeze(1)
     lmax = int(dist.max()) + 1 if m else 1
-    paths = torch.empty(m, lmax, dtype=torch.int64, device=waves.device)
-    cur = start.clone()
+    cur = grids.to_padded(start)
+    paths = torch.empty(m, lmax, dtype=torch.int64, device=start.device)
     paths[:, 0] = cur
-    row_ids = torch.arange(m, device=waves.device)
     for t in range(1, lmax):
-        d = dist - t  # wave index wanted for the next cell
-        active = d >= 0
-        r, c = cur // width, cur % width
-        nxt = cur
-        chosen = torch.zeros(m, dtype=torch.bool, device=waves.device)
-        for dr, dc in _MOVES:
-            nr, nc = r + dr, c + dc
-            inside = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < width) & active
-            nr_c, nc_c = nr.clamp(0, h - 1), nc.clamp(0, width - 1)
-            idx = ((d.clamp(min=0) * m + row_ids) * h + nr_c) * wd + nc_c // BITS
-            bit = ((flat[idx] >> (nc_c % BITS)) & 1).bool() & inside & ~chosen
-            nxt = torch.where(bit, nr_c * width + nc_c, nxt)
-            chosen |= bit
-        cur = nxt
+        d = (dist - t).clamp(min=0)  # wave of the next cell; finished paths stay on the source
+        nb = cur.unsqueeze(1) + offsets  # (M, 4)
+        word, bit = _word_index(nb, wp, wd)
+        idx = (d * (m * hp * wd)).unsqueeze(1) + grid_base + word
+        ok = ((flat[idx] >> bit) & 1).bool() & (dist >= t).unsqueeze(1)
+        step = torch.where(ok.any(1), nb.gather(1, ok.to(torch.int8).argmax(1, keepdim=True)).squeeze(1), cur)
+        cur = step
         paths[:, t] = cur
-    return paths
+    return grids.from_padded(paths)
+
+
+def bfs_waves(free: torch.Tensor, source: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Waves of a full BFS on bool grids ``free`` (M, H, W) from ``source`` (M,).
+
+    Returns ``(waves, reached)``, unpadded and packed: waves (D, M, H, Wd) with wave ``d`` the cells at
+    distance exactly ``d``, reached (M, H, Wd) the source's connected component.
+    """
+    grids = PackedGrids.from_free(free)
+    waves, reached = _bfs(grids, source)
+    return _unpad_words(waves, grids), _unpad_words(reached, grids)
+
+
+def reachable(grids: PackedGrids, source: torch.Tensor) -> torch.Tensor:
+    """(M, H * W) bool: the connected component of ``source`` (M,) on each grid."""
+    _, reached = _bfs(grids, source)
+    return unpack(reached, grids.width + 2)[:, 1:-1, 1:-1].reshape(reached.shape[0], -1)
+
+
+def _unpad_words(words: torch.Tensor, grids: PackedGrids) -> torch.Tensor:
+    lead = words.shape[:-2]
+    flat = words.reshape(-1, *words.shape[-2:])
+    cells = unpack(flat, grids.width + 2)[:, 1:-1, 1:-1]
+    return pack(cells).view(*lead, grids.height, -1)
+
+
+def shortest_paths_packed(
+    grids: PackedGrids,
+    start: torch.Tensor,
+    goal: torch.Tensor,
+    workspace: list[torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Like :func:`shortest_paths` on already packed grids; returns ``(paths, moves)``, moves -1
+    where no path exists. ``workspace``: see :func:`_bfs`."""
+    waves, _ = _bfs(grids, goal, targets=start, workspace=workspace)
+    dist = _distance(waves, grids, start)
+    paths = _descend(waves, grids, start, dist.clamp(min=0))
+    return paths, dist
 
 
 def shortest_paths(
     free: torch.Tensor, start: torch.Tensor, goal: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Shortest 4-connected paths from ``start`` to ``goal`` on each of M grids.
+    """Shortest 4-connected paths from ``start`` to ``goal`` on each of M bool grids (M, H, W).
 
     Returns ``(paths, length)``: paths (M, Lmax) long flat cells from start to goal (padded with the
     goal), length (M,) long number of cells on the path (moves + 1), 0 where no path exists.
     """
-    waves, dist = bfs_to_targets(free, goal, start)
-    ok = dist >= 0
-    paths = descend(waves, start, dist.clamp(min=0), free.shape[-1])
-    return paths, torch.where(ok, dist + 1, torch.zeros_like(dist))
+    paths, dist = shortest_paths_packed(PackedGrids.from_free(free), start, goal)
+    return paths, torch.where(dist >= 0, dist + 1, torch.zeros_like(dist))

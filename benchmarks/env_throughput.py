@@ -1,0 +1,176 @@
+"""Environment throughput: hybridnav's batched env against POGEMA, side by side.
+
+Measures, at the paper's defaults (``env=dynamic guidance=on``: 50 x 50, 20 % static, 1 % moving
+obstacles, FOV 15, stack 3), with uniformly random actions and auto-reset
+(``EnvBase.step_and_maybe_reset``):
+
+* frames/s over ``--num-envs`` (each size in a fresh subprocess, so peak memory is its own),
+* time per reset (a full reset of all N worlds) and the bulk world-generation cost per world,
+* peak resident memory,
+
+and in the same run POGEMA (PyPI ``pogema``; one agent, size 50, density 0.2, obs_radius 7, random
+actions, reset when done) as the peer.
+
+    python benchmarks/env_throughput.py                       # full table (a few minutes)
+    python benchmarks/env_throughput.py --num-envs 1 1024     # quick
+    python benchmarks/env_throughput.py --json results.json   # also write the raw figures
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threads: int | None) -> dict:
+    import torch
+    from hydra import compose, initialize_config_dir
+
+    from hybridnav.env import make_env
+    from hybridnav.worlds import generate_worlds
+
+    if threads:
+        torch.set_num_threads(threads)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("config", overrides=overrides)
+    t0 = time.perf_counter()
+    env = make_env(cfg, num_envs=num_envs)
+    build_s = time.perf_counter() - t0
+
+    gen = torch.Generator().manual_seed(0)
+    t0 = time.perf_counter()
+    generate_worlds(256, env.num_obstacles, gen, height=env.height, width=env.width, density=0.2)
+    gen_ms_per_world = (time.perf_counter() - t0) / 256 * 1e3
+
+    resets = 5
+    t0 = time.perf_counter()
+    for _ in range(resets):
+        td = env.reset()
+    reset_ms = (time.perf_counter() - t0) / resets * 1e3
+
+    actions = [torch.randint(0, 5, (num_envs,), generator=gen) for _ in range(64)]
+    for i in range(20):  # warm-up
+        td["action"] = actions[i % 64]
+        _, td = env.step_and_maybe_reset(td)
+    steps, episodes, t0 = 0, 0, time.perf_counter()
+    while True:
+        td["action"] = actions[steps % 64]
+        out, td = env.step_and_maybe_reset(td)
+        episodes += int(out["next", "done"].sum())
+        steps += 1
+        if steps % 10 == 0 and time.perf_counter() - t0 > seconds:
+            break
+    dt = time.perf_counter() - t0
+    return {
+        "num_envs": num_envs,
+        "frames_per_s": steps * num_envs / dt,
+        "ms_per_step": dt / steps * 1e3,
+        "episodes_per_s": episodes / dt,
+        "reset_ms": reset_ms,
+        "world_gen_ms": gen_ms_per_world,
+        "build_s": build_s,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "pool_generations": env.pool_generation,
+    }
+
+
+def measure_pogema(seconds: float) -> dict:
+    import numpy as np
+    from pogema import GridConfig, pogema_v0
+
+    env = pogema_v0(grid_config=GridConfig(num_agents=1, size=50, density=0.2, obs_radius=7, seed=0))
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(20):
+        env.reset()
+    reset_ms = (time.perf_counter() - t0) / 20 * 1e3
+    steps, episodes, t0 = 0, 0, time.perf_counter()
+    while True:
+        _, _, term, trunc, _ = env.step([int(rng.integers(5))])
+        steps += 1
+        if all(term) or all(trunc):
+            env.reset()
+            episodes += 1
+        if steps % 100 == 0 and time.perf_counter() - t0 > seconds:
+            break
+    dt = time.perf_counter() - t0
+    return {
+        "num_envs": 1,
+        "frames_per_s": steps / dt,
+        "ms_per_step": dt / steps * 1e3,
+        "episodes_per_s": episodes / dt,
+        "reset_ms": reset_ms,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def child(args: argparse.Namespace) -> None:
+    if args.child == "pogema":
+        res = measure_pogema(args.seconds)
+    else:
+        res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads)
+    print("RESULT " + json.dumps(res))
+
+
+def run_child(what: str, args: argparse.Namespace) -> dict:
+    cmd = [sys.executable, __file__, "--child", what, "--seconds", str(args.seconds)]
+    if args.threads:
+        cmd += ["--threads", str(args.threads)]
+    for o in args.override:
+        cmd += ["--override", o]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    for line in out.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"benchmark child {what} failed:\n{out.stderr[-3000:]}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64, 256, 1024, 4096])
+    p.add_argument("--seconds", type=float, default=8.0, help="timed stepping per measurement")
+    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
+    p.add_argument("--override", action="append", default=[], help="extra Hydra override, repeatable")
+    p.add_argument("--json", type=Path, default=None, help="write the raw results here")
+    p.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.child:
+        child(args)
+        return
+
+    peer = run_child("pogema", args)
+    rows = []
+    for n in args.num_envs:
+        res = run_child(str(n), args)
+        res["vs_pogema"] = res["frames_per_s"] / peer["frames_per_s"]
+        rows.append(res)
+        print(f"num_envs={n:5d}  {res['frames_per_s']:>11,.0f} frames/s  ({res['vs_pogema']:.1f}x POGEMA)", flush=True)
+
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} {platform.python_version()}"
+    print(f"\nMachine: {machine}; overrides: {args.override or 'paper defaults'}\n")
+    print("| env | num_envs | frames/s | x POGEMA | ms/step | full reset (ms) | world gen (ms/world) | peak RSS (MB) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print(
+        f"| POGEMA 1.4 (1 agent) | 1 | {peer['frames_per_s']:,.0f} | 1.0 | {peer['ms_per_step']:.3f} | "
+        f"{peer['reset_ms']:.2f} | - | {peer['peak_rss_mb']:.0f} |"
+    )
+    for r in rows:
+        print(
+            f"| hybridnav | {r['num_envs']} | {r['frames_per_s']:,.0f} | {r['vs_pogema']:.1f} | {r['ms_per_step']:.3f} | "
+            f"{r['reset_ms']:.2f} | {r['world_gen_ms']:.2f} | {r['peak_rss_mb']:.0f} |"
+        )
+    if args.json:
+        args.json.write_text(json.dumps({"machine": machine, "pogema": peer, "hybridnav": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
