@@ -52,6 +52,21 @@ def test_render_episode_image_draws_map_robot_obstacles_and_markers():
     assert (img[:title_px] < 100).any()
 
 
+def test_collision_is_ringed_on_the_last_frame_only():
+    px = 10
+    plain = render_episode_image(small_trace(), cell_px=px)
+    trace = small_trace()
+    trace.outcome = "collision"
+    ringed = render_episode_image(trace, cell_px=px)
+    title_px = plain.shape[0] - 5 * px
+    ring = ringed[title_px : title_px + 5 * px] != plain[title_px : title_px + 5 * px]
+    assert ring.any()
+    rows, cols = np.nonzero(ring.any(-1))
+    assert abs(rows.mean() / px - 2.5) < 0.5 and abs(cols.mean() / px - 4.5) < 0.5  # around the robot
+    first = episode_frames(trace, cell_px=px)[0]
+    assert np.array_equal(first, episode_frames(small_trace(), cell_px=px)[0])
+
+
 def test_episode_frames_one_per_step_and_subsampled():
     trace = small_trace()
     frames = episode_frames(trace, cell_px=4)

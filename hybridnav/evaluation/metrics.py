@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +147,8 @@ def summarize(records: Sequence[EpisodeRecord], policy_seconds: float = 0.0) -> 
 
 
 def write_episodes_csv(records: Sequence[EpisodeRecord], path: str | Path) -> None:
-    """One row per episode, columns :data:`CSV_COLUMNS` (booleans as 0/1)."""
+    """One row per episode, columns :data:`CSV_COLUMNS` (booleans as 0/1; moving_cost and
+    detour_percentage blank for unsuccessful episodes)."""
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         writer.writeheader()
@@ -156,8 +157,9 @@ def write_episodes_csv(records: Sequence[EpisodeRecord], path: str | Path) -> No
             row["return"] = row.pop("ret")
             for key in ("success", "collision", "timeout"):
                 row[key] = int(row[key])
-            row["moving_cost"] = f"{r.moving_cost:.6g}"
-            row["detour_percentage"] = f"{r.detour_percentage:.6g}"
+            # G2RL's path metrics are defined for successful episodes only; blank otherwise.
+            row["moving_cost"] = f"{r.moving_cost:.6g}" if r.success else ""
+            row["detour_percentage"] = f"{r.detour_percentage:.6g}" if r.success else ""
             writer.writerow(row)
 
 
@@ -208,8 +210,3 @@ def format_table(metrics: dict[str, Any], title: str = "") -> str:
     lines.append("-" * (w0 + w1 + 20))
     lines += [f"{a:<{w0}}  {b:>{w1}}  {c}" for a, b, c in rows]
     return "\n".join(lines)
-
-
-def record_dict(record: EpisodeRecord) -> dict[str, Any]:
-    """A JSON-ready dict of one record (used by tests and reports)."""
-    return asdict(record)

@@ -145,6 +145,7 @@ def run_episodes(
                         goal=(goal // width, goal % width),
                         title=outcome_title(policy.name, rec),
                         fov=env.fov,
+                        outcome="success" if rec.success else "collision" if rec.collision else "timeout",
                     )
                 if progress is not None:
                     progress.update(1)

@@ -6,8 +6,8 @@ An episode is described by plain arrays (an :class:`EpisodeTrace`), so anything 
 Drawing conventions (see ``docs/evaluation.md``): free cells white, static obstacles dark grey, the
 A* guidance P_g a light-blue band, the robot's trajectory so far a blue line ending in the robot (blue
 disc), moving obstacles orange discs with fading trails of their last ``trail`` cells, the start a
-green square, the goal a red square, the robot's field of view a thin outline; the title names the
-outcome.
+green square, the goal a red outline, the robot's field of view a thin outline; the title names the
+outcome, and a collision is marked by a red ring around the robot in the last frame.
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ class EpisodeTrace:
     goal: tuple[int, int]  # robot goal (row, col)
     title: str = ""  # outcome line, e.g. "astar | episode 3 | success in 57 steps"
     fov: int | None = None  # field-of-view size S (outline drawn around the robot), None for none
+    outcome: str = ""  # "success", "collision" or "timeout"; a collision is ringed on the last frame
 
     @property
     def steps(self) -> int:
@@ -134,6 +135,10 @@ class _Canvas:
         if len(robot) >= 2:
             draw.line(self._centres(robot), fill=TRAJECTORY, width=max(1, self.px // 4))
         self._disc(draw, robot[-1], ROBOT, scale=0.38)
+        if tr.outcome == "collision" and t == tr.steps:
+            r, c = (float(v) for v in robot[-1])
+            cx, cy, rad = (c + 0.5) * self.px, (r + 0.5) * self.px, self.px * 0.9
+            draw.ellipse([cx - rad, cy - rad, cx + rad, cy + rad], outline=GOAL, width=max(2, self.px // 4))
         gr, gc = (int(v) for v in tr.goal)  # goal outline on top, visible under the robot too
         draw.rectangle(
             [gc * self.px, gr * self.px, (gc + 1) * self.px - 1, (gr + 1) * self.px - 1],
