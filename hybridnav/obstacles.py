@@ -43,7 +43,7 @@ def contested(target: torch.Tensor) -> torch.Tensor:
 
 
 def step_obstacles(
-    routes: torch.Tensor,
+    routes: torch.Tensor | tuple[torch.Tensor, torch.Tensor],
     route_len: torch.Tensor,
     state: ObstacleState,
     robot_claims: torch.Tensor,
@@ -54,7 +54,8 @@ def step_obstacles(
     """Advance every obstacle by one step.
 
     Args:
-        routes: (N, K, R) integer flat cells of each route.
+        routes: (N, K, R) integer flat cells of each route, or ``(flat, base)``: all routes in one
+            1-D tensor and the (N, K) offset of each obstacle's route in it (no per-step copy).
         route_len: (N, K) long number of cells per route (>= 2).
         state: the obstacles now.
         robot_claims: (N, C) long flat cells the robot holds this step (C >= 1); obstacles keep out.
@@ -70,7 +71,11 @@ def step_obstacles(
     step = idx + direction
     direction = torch.where(step >= route_len, -1, torch.where(step < 0, 1, direction))
     next_idx = idx + direction
-    target = routes.gather(2, next_idx.unsqueeze(2)).squeeze(2).to(torch.int64)  # (N, K)
+    if isinstance(routes, tuple):
+        flat, base = routes
+        target = flat[base + next_idx].to(torch.int64)  # (N, K)
+    else:
+        target = routes.gather(2, next_idx.unsqueeze(2)).squeeze(2).to(torch.int64)
 
     grid = torch.zeros(cell.shape[0], num_cells, dtype=torch.bool, device=cell.device)
     grid.scatter_(1, robot_claims, True)  # robot's cells are taken

@@ -238,3 +238,24 @@ def test_an_a_star_follower_finishes_within_the_default_step_limit():
 def test_num_envs_must_be_positive():
     with pytest.raises(ValueError, match="num_envs"):
         GridNavEnv(settings("map.pool_size=2"), num_envs=0)
+
+
+def test_given_worlds_are_played_in_order_and_cycle():
+    worlds = []
+    for goal_col in range(1, 6):
+        blocked, marks = parse_ascii_map("S.....")
+        worlds.append(make_world(blocked, marks["S"], (0, goal_col)))
+    from hybridnav.worlds import Worlds
+
+    pool = worlds[0]
+    for w in worlds[1:]:
+        pool = Worlds.cat(pool, w)
+    env = make_env(settings("env=static"), num_envs=2, worlds=pool)
+    td = env.reset()
+    seen = env.world_id.tolist()
+    for _ in range(12):  # walk right: episode k ends after k + 1 steps
+        td["action"] = torch.full((2,), RIGHT)
+        out, td = env.step_and_maybe_reset(td)
+        done = out["next", "done"].squeeze(1)
+        seen += env.world_id[done].tolist()
+    assert seen[:7] == [0, 1, 2, 3, 4, 0, 1]

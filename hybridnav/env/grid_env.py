@@ -206,7 +206,7 @@ class GridNavEnv(EnvBase):
         """Generate a fresh pool of worlds; running episodes keep theirs (appended to the pool)."""
         s = self.settings
         if self._given is not None:
-            if hasattr(self, "_queue"):  # a fixed pool: play it again, in order
+            if hasattr(self, "_queue"):  # a fixed pool: start it again, in order
                 self._queue_pos = 0
                 return
             fresh = self._given
@@ -222,9 +222,11 @@ class GridNavEnv(EnvBase):
         pidx = torch.full((p, self.hp, self.wp), -1, dtype=cell_dtype, device=self.device)
         pidx[:, h : h + self.height, h : h + self.width] = w.path_index().view(p, self.height, self.width)
         self._path_flat = pidx.view(-1)  # (P * Hp * Wp,) guidance index, -1 off the path
-        self._routes = w.routes.to(cell_dtype)  # (P, K, R)
+        self._routes_flat = w.routes.to(cell_dtype).reshape(-1)  # (P * K * R,)
+        self._route_stride = w.routes.shape[2]
         if running:  # episodes in flight now point at their copies at the end of the pool
             self.world_id = torch.arange(self.num_envs, device=self.device) + fresh.size
+            self.route_base = self._route_offsets(self.world_id)
         if self._given is not None:  # hand-given worlds play in order
             self._queue = torch.arange(fresh.size, device=self.device)
         else:  # each world pool_reuse times, in seeded random order
@@ -244,6 +246,8 @@ class GridNavEnv(EnvBase):
         self.path_len = torch.ones(n, dtype=torch.int64, device=dev)  # moves on the guidance
         self.progress = torch.zeros(n, dtype=torch.int64, device=dev)  # highest guidance index reached
         self.steps = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.route_len = torch.full((n, k), 2, dtype=torch.int64, device=dev)  # cells per route
+        self.route_base = torch.zeros(n, k, dtype=torch.int64, device=dev)  # offsets into the routes
         self.obstacles = ObstacleState(
             index=torch.zeros(n, k, dtype=torch.int64, device=dev),
             direction=torch.ones(n, k, dtype=torch.int64, device=dev),
@@ -253,16 +257,18 @@ class GridNavEnv(EnvBase):
 
     # ------------------------------------------------------------------ worlds
     def _draw(self, count: int) -> torch.Tensor:
-        """Next ``count`` pool indices; regenerates the pool when its queue runs out."""
-        taken = []
-        while count > 0:
-            if self._queue_pos >= self._queue.numel():
-                self._new_pool()
-            chunk = self._queue[self._queue_pos : self._queue_pos + count]
-            self._queue_pos += chunk.numel()
-            count -= chunk.numel()
-            taken.append(chunk)
-        return torch.cat(taken)
+        """The next ``count`` pool indices of the queue; a fresh pool first if the queue would run out
+        (all ``count`` worlds come from one pool)."""
+        if self._given is None and self._queue_pos + count > self._queue.numel():
+            self._new_pool()  # given worlds instead cycle in order
+        steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
+        self._queue_pos += count
+        return self._queue[steps % self._queue.numel()]
+
+    def _route_offsets(self, pool_ids: torch.Tensor) -> torch.Tensor:
+        """(n, K) offsets of the obstacles' routes of worlds ``pool_ids`` in the flat route array."""
+        k = torch.arange(self.num_obstacles, device=self.device)
+        return (pool_ids.unsqueeze(1) * self.num_obstacles + k) * self._route_stride
 
     def load_world(self, env_ids: torch.Tensor, pool_ids: torch.Tensor) -> None:
         """Start fresh episodes in envs ``env_ids`` on pool worlds ``pool_ids`` (both (n,) long)."""
@@ -277,6 +283,8 @@ class GridNavEnv(EnvBase):
         self.obstacles.index[env_ids] = 0
         self.obstacles.direction[env_ids] = 1
         self.obstacles.cell[env_ids] = w.routes[pool_ids, :, 0]
+        self.route_len[env_ids] = w.route_len[pool_ids]
+        self.route_base[env_ids] = self._route_offsets(pool_ids)
 
     # ------------------------------------------------------------------ observation
     def _cell_base(self, env_ids: torch.Tensor | None) -> torch.Tensor:
@@ -372,8 +380,8 @@ class GridNavEnv(EnvBase):
             claims = claim_cell.unsqueeze(1)
             if not s.env.collision_ends_episode:  # the robot may fall back to its cell
                 claims = torch.stack([claim_cell, old_cell], 1)
-            routes = self._routes[self.world_id]  # (N, K, R)
-            route_len = self.worlds.route_len[self.world_id]
+            routes = (self._routes_flat, self.route_base)
+            route_len = self.route_len
             u = torch.rand(prev_cells.shape, generator=self.rng, device=self.device)
             self.obstacles, _, _ = step_obstacles(
                 routes, route_len, self.obstacles, claims, u, s.env.p_wait, self.height * self.width
