@@ -93,7 +93,14 @@ def test_replanner_idles_when_no_path_and_ignores_obstacles_outside_the_fov():
 
 def test_replanner_never_collides_in_crowded_worlds():
     cfg = compose_eval(
-        "map.height=14", "map.width=14", "map.static_density=0.1", "env.dynamic_density=0.06", "fov.size=5"
+        "map.height=14",
+        "map.width=14",
+        "map.static_density=0.1",
+        "map.pool_size=24",
+        "map.pool_reuse=1",
+        "map.prefetch=false",
+        "env.dynamic_density=0.06",
+        "fov.size=5",
     )
     settings = env_settings(cfg)
     for policy, check in ((AStarFollower(), "blind"), (AStarReplan(), "replan")):
@@ -141,14 +148,16 @@ def test_same_seed_same_episodes_for_every_policy(tmp_path):
 
 
 def test_random_policy_is_reproducible():
-    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8")), num_envs=2)
+    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4")), num_envs=2)
     a = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
     b = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
     assert torch.equal(a, b) and a.dtype == torch.int64
 
 
 def test_learned_policy_adapter_reads_observation_and_returns_ids():
-    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8", "fov.size=3")), num_envs=3)
+    env = GridNavEnv(
+        env_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4", "fov.size=3")), num_envs=3
+    )
     td = env.reset()
     weights = torch.zeros(5)
     weights[RIGHT] = 1.0

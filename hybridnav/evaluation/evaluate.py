@@ -133,6 +133,7 @@ def evaluate(
         **resolved.get("map", {}),
         "pool_size": min(ev.episodes, ev.pool_size),
         "pool_reuse": 1,
+        "prefetch": False,  # each env plays exactly one pool; nothing to generate ahead
     }
     settings = env_settings(resolved)
     if ckpt is not None and tuple(ckpt["obs_shape"]) != _obs_shape(settings):
@@ -157,7 +158,7 @@ def evaluate(
         traces += res.traces
         seconds += res.policy_seconds
         first += size
-        del env
+        env.close()
     bar.close()
 
     metrics = summarize(records, seconds)
