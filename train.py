@@ -9,6 +9,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from hybridnav.training import train
+from hybridnav.training.sweep import register_resolvers
+
+register_resolvers()  # hydra.sweep.subdir uses ${hybridnav_job_dirname:...}
 
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 

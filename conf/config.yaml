@@ -36,8 +36,9 @@ hydra:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${algo.name}_${env.name}_guidance-${guidance.name}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    # One readable dir per job, e.g. 0_env.dynamic_density=0.02,map.static_density=0.1
-    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+    # One readable dir per job, e.g. 0_env.dynamic_density=0.02,map.static_density=0.1 (long names
+    # are cut and suffixed with a hash: hybridnav/training/sweep.py)
+    subdir: ${hybridnav_job_dirname:${hydra:job.num},${hydra:job.override_dirname}}
   job:
     config:
       override_dirname:

@@ -15,7 +15,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, q_actor
 from hybridnav.training.config import DQNSettings, ModelSettings
-from hybridnav.training.optim import check_finite, make_optimizer
+from hybridnav.training.optim import check_finite, guarded_step, make_optimizer
 
 # Only what the TD target needs is stored (two observations per transition dominate the memory).
 KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
@@ -66,7 +66,8 @@ class DQN:
             sampler=RandomSampler(),
             batch_size=s.batch_size,
         )
-        self.optimizer = make_optimizer(s.optimizer, self.loss.value_network_params.values(True, True), s.lr)
+        self.params = list(self.loss.value_network_params.values(True, True))
+        self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
         self.frames_seen = 0
 
     def greedy(self):
@@ -96,11 +97,7 @@ class DQN:
         for _ in range(s.updates_per_batch):
             mb = self.buffer.sample()
             loss = self.loss(mb)["loss"]
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if s.max_grad_norm is not None:
-                torch.nn.utils.clip_grad_norm_(self.q_net.parameters(), s.max_grad_norm)
-            self.optimizer.step()
+            guarded_step(self.optimizer, {"loss/td": loss}, self.params, s.max_grad_norm)
             self.target_updater.step()
             total = total + loss.detach()
         mean = total / s.updates_per_batch

@@ -13,7 +13,7 @@ from torchrl.objectives.value import GAE
 
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
 from hybridnav.training.config import ModelSettings, PPOSettings
-from hybridnav.training.optim import check_finite, make_optimizer
+from hybridnav.training.optim import check_finite, guarded_step, make_optimizer
 
 # ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
 LOSS_TERMS = {
@@ -71,7 +71,8 @@ class PPO:
             batch_size=s.minibatch_size,
         )
         self.minibatches = frames_per_batch // s.minibatch_size
-        self.optimizer = make_optimizer(s.optimizer, self.loss.parameters(), s.lr)
+        self.params = list(self.loss.parameters())
+        self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
 
     def greedy(self):
         """Argmax-of-logits policy sharing the actor's weights."""
@@ -92,12 +93,8 @@ class PPO:
             for _ in range(self.minibatches):
                 mb = self.buffer.sample()
                 out = self.loss(mb)
-                total = sum(out[k] for k in LOSS_TERMS if k in out.keys())
-                self.optimizer.zero_grad(set_to_none=True)
-                total.backward()
-                if s.max_grad_norm is not None:
-                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), s.max_grad_norm)
-                self.optimizer.step()
+                terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
+                guarded_step(self.optimizer, terms, self.params, s.max_grad_norm)
                 for k in (*LOSS_TERMS, *DIAGNOSTICS):
                     if k in out.keys():
                         v = out[k].detach().float().mean()

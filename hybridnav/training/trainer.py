@@ -230,12 +230,12 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
             best = result.success_rate
             save_checkpoint(ckpt_dir / "best.pt", payload())
 
-    log.info(
-        "training %s for %d frames (%d batches of %d) on %s, run dir %s",
-        settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
-    )  # fmt: skip
     try:
         with StopRequest() as stop:
+            log.info(
+                "training %s for %d frames (%d batches of %d) on %s, run dir %s",
+                settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
+            )  # fmt: skip
             tick = time.perf_counter()
             iterator = iter(collector)
             while frames < total_frames:

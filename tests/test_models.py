@@ -1,0 +1,126 @@
+"""The paper's MLP, the TorchRL policy modules, and the checkpoint file contract."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from hybridnav.env import make_env
+from hybridnav.models import MLP, action_spec, build_network, greedy_policy, ppo_actor, q_actor
+from hybridnav.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
+
+CONF = os.path.join(os.path.dirname(__file__), "..", "conf")
+
+
+def compose_cfg(*overrides: str):
+    with initialize_config_dir(config_dir=os.path.abspath(CONF), version_base=None):
+        return compose("config", overrides=list(overrides))
+
+
+def test_mlp_has_the_papers_layers():
+    net = build_network({"name": "mlp", "hidden": 128}, (6, 15, 15), 5)
+    assert isinstance(net, MLP)
+    assert net.hidden.weight.shape == (128, 1350)  # 1350 x 128 in the paper's notation
+    assert net.out.weight.shape == (5, 128)
+    obs = torch.rand(4, 6, 15, 15)
+    assert net(obs).shape == (4, 5)
+    # extra leading dims (N, T) are kept, as the collector produces them
+    assert net(torch.rand(3, 2, 6, 15, 15)).shape == (3, 2, 5)
+
+
+def test_mlp_sizes_follow_the_fov_config():
+    net = build_network({"name": "mlp", "hidden": 32}, (4, 7, 7), 1)
+    assert net.hidden.weight.shape == (32, 4 * 7 * 7)
+    assert net(torch.rand(2, 4, 7, 7)).shape == (2, 1)
+
+
+def test_unknown_model_is_an_error_naming_the_key():
+    with pytest.raises(ValueError, match="model.name"):
+        build_network({"name": "cnn", "hidden": 8}, (6, 15, 15), 5)
+
+
+def test_actor_samples_valid_actions_and_greedy_is_argmax():
+    torch.manual_seed(0)
+    net = MLP((6, 15, 15), 5, hidden=16)
+    td = TensorDict({"observation": torch.rand(32, 6, 15, 15)}, [32])
+    out = ppo_actor(net, action_spec())(td.clone())
+    assert out["action"].dtype == torch.int64 and out["action"].shape == (32,)
+    assert ((out["action"] >= 0) & (out["action"] < 5)).all()
+    assert out["action_log_prob"].shape == (32,)
+    greedy = greedy_policy(net)(td.clone())
+    assert torch.equal(greedy["action"], net(td["observation"]).argmax(-1))
+    q = q_actor(net, action_spec())(td.clone())
+    assert torch.equal(q["action"], greedy["action"])
+
+
+def _payload(net: MLP, algo: str = "ppo") -> dict:
+    return {
+        "format": 1,
+        "algo": algo,
+        "model": net.state_dict(),
+        "config": {"model": {"name": "mlp", "hidden": net.hidden.out_features}, "seed": 0},
+        "frames": 123,
+        "obs_shape": list(net.obs_shape),
+        "num_actions": 5,
+    }
+
+
+def test_checkpoint_round_trip_is_atomic(tmp_path):
+    net = MLP((6, 15, 15), 5, hidden=8)
+    path = save_checkpoint(tmp_path / "ck" / "last.pt", _payload(net))
+    assert sorted(os.listdir(tmp_path / "ck")) == ["last.pt"]  # no temp file left behind
+    back = load_checkpoint(path)
+    assert back["frames"] == 123 and back["algo"] == "ppo"
+    assert torch.equal(back["model"]["hidden.weight"], net.hidden.weight)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_load_policy_is_greedy_on_env_observations(tmp_path, algo):
+    torch.manual_seed(1)
+    net = MLP((6, 15, 15), 5, hidden=8)
+    path = save_checkpoint(tmp_path / "p.pt", _payload(net, algo))
+    policy, config = load_policy(path)
+    assert config["model"]["hidden"] == 8
+    env = make_env(compose_cfg("map.height=12", "map.width=12", "map.pool_size=8"), num_envs=6)
+    td = policy(env.reset())
+    assert td["action"].dtype == torch.int64 and td["action"].shape == (6,)
+    assert torch.equal(td["action"], net(td["observation"]).argmax(-1))
+    env.step(td)  # the env accepts the policy's actions
+
+
+def test_missing_checkpoint_names_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        load_checkpoint(tmp_path / "nope.pt")
+
+
+def test_truncated_checkpoint_names_the_file(tmp_path):
+    path = save_checkpoint(tmp_path / "full.pt", _payload(MLP((6, 15, 15), 5, hidden=8)))
+    data = path.read_bytes()
+    bad = tmp_path / "cut.pt"
+    bad.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="cut.pt"):
+        load_checkpoint(bad)
+
+
+def test_checkpoint_that_would_run_code_is_refused(tmp_path):
+    bad = tmp_path / "evil.pt"
+    torch.save({"algo": "ppo", "obj": os.path.join}, bad)  # a callable: refused by weights_only
+    with pytest.raises(ValueError, match="evil.pt"):
+        load_checkpoint(bad)
+
+
+def test_incomplete_or_foreign_checkpoint_is_refused(tmp_path):
+    odd = tmp_path / "odd.pt"
+    torch.save({"weights": torch.zeros(3)}, odd)
+    with pytest.raises(ValueError, match="odd.pt.*missing"):
+        load_checkpoint(odd)
+    net = MLP((6, 15, 15), 5, hidden=8)
+    wrong = _payload(net)
+    wrong["config"]["model"]["hidden"] = 16  # weights do not fit the stored model config
+    path = save_checkpoint(tmp_path / "wrong.pt", wrong)
+    with pytest.raises(ValueError, match="wrong.pt"):
+        load_policy(path)

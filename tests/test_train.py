@@ -1,0 +1,249 @@
+"""``train.py`` end to end: real Hydra CLI, TorchRL collectors and losses, TensorBoard event files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from hybridnav.training.checkpoint import load_checkpoint, load_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+# A few tiny batches on a 10x10 map: every code path, seconds per run.
+TINY = [
+    "map.height=10",
+    "map.width=10",
+    "map.pool_size=8",
+    "map.pool_reuse=4",
+    "train.total_frames=768",
+    "train.num_envs=16",
+    "train.frames_per_batch=256",
+    "train.eval_every=512",
+    "train.eval_episodes=4",
+    "train.checkpoint_every=256",
+    "train.num_threads=1",
+    "train.progress=lines",
+    "train.log_every=256",
+]
+PPO_TINY = ["algo.minibatch_size=128"]
+DQN_TINY = [
+    "algo.batch_size=32",
+    "algo.learning_starts=256",
+    "algo.buffer_size=1024",
+    "algo.updates_per_batch=2",
+]
+TRAIN_TAGS = {"train/success_rate", "train/collision_rate", "train/episode_reward", "train/episode_length"}
+ALWAYS_TAGS = {"train/fps", "eval/success_rate", "eval/collision_rate"}
+
+
+def run_train(*overrides: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    proc = subprocess.run(
+        [sys.executable, "train.py", *overrides],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return proc
+
+
+def scalar_tags(run_dir: Path) -> dict[str, list]:
+    ea = EventAccumulator(str(run_dir))
+    ea.Reload()
+    return {tag: ea.Scalars(tag) for tag in ea.Tags()["scalars"]}
+
+
+def check_ok(proc: subprocess.CompletedProcess) -> None:
+    assert proc.returncode == 0, f"train.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+
+
+@pytest.mark.parametrize(
+    "algo, extra, loss_tags",
+    [
+        ("ppo", PPO_TINY, {"loss/objective", "loss/critic", "loss/entropy"}),
+        ("ppo_paper", PPO_TINY, {"loss/objective", "loss/critic"}),
+        ("dqn", DQN_TINY, {"loss/td", "train/epsilon"}),
+    ],
+)
+def test_train_cli_logs_and_checkpoints(tmp_path, algo, extra, loss_tags):
+    run = tmp_path / "run"
+    check_ok(run_train(f"algo={algo}", *TINY, *extra, f"hydra.run.dir={run}"))
+    tags = scalar_tags(run)
+    missing = (TRAIN_TAGS | ALWAYS_TAGS | loss_tags) - set(tags)
+    assert not missing, f"missing TensorBoard scalars {missing}; have {sorted(tags)}"
+    assert [e.step for e in tags["train/fps"]] == [256, 512, 768]  # logged against frames
+    assert [e.step for e in tags["eval/success_rate"]] == [512, 768]  # periodic + final
+    ea = EventAccumulator(str(run))
+    ea.Reload()
+    assert "config/text_summary" in ea.Tags()["tensors"]
+    last = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert last["algo"] == algo and last["frames"] == 768 and last["batches"] == 3
+    assert last["obs_shape"] == [6, 15, 15]
+    assert last["config"]["algo"]["name"] == algo and last["config"]["map"]["height"] == 10
+    assert {"optimizer", "rng", "model"} <= set(last)
+    policy, config = load_policy(run / "checkpoints" / "best.pt")
+    obs = torch.rand(3, 6, 15, 15)
+    from tensordict import TensorDict
+
+    assert policy(TensorDict({"observation": obs}, [3]))["action"].shape == (3,)
+    assert config["train"]["total_frames"] == 768
+
+
+def test_dynamic_env_without_guidance(tmp_path):
+    run = tmp_path / "run"
+    check_ok(
+        run_train(
+            "env=dynamic",
+            "guidance=off",
+            *TINY,
+            *PPO_TINY,
+            "env.dynamic_density=0.03",
+            f"hydra.run.dir={run}",
+        )
+    )
+    cfg = load_checkpoint(run / "checkpoints" / "last.pt")["config"]
+    assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False}
+    assert cfg["env"]["dynamic_density"] == 0.03
+    assert TRAIN_TAGS <= set(scalar_tags(run))
+
+
+def test_multi_process_collector(tmp_path):
+    run = tmp_path / "run"
+    proc = run_train(
+        *TINY,
+        *PPO_TINY,
+        "train.collector=multi",
+        "train.num_workers=2",
+        "train.num_envs=8",
+        f"hydra.run.dir={run}",
+    )
+    check_ok(proc)
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["frames"] == 768
+
+
+def _job_dirs(sweep: Path) -> list[Path]:
+    return sorted(p for p in sweep.iterdir() if p.is_dir() and (p / ".hydra").is_dir())
+
+
+def test_multirun_over_densities_gives_one_readable_dir_per_job(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_train(
+        "-m",
+        "map.static_density=0.1,0.2",
+        *TINY,
+        *PPO_TINY,
+        "train.total_frames=256",
+        f"hydra.sweep.dir={sweep}",
+    )
+    check_ok(proc)
+    jobs = _job_dirs(sweep)
+    assert len(jobs) == 2
+    assert jobs[0].name.startswith("0_") and "map.static_density=0.1" in jobs[0].name
+    assert jobs[1].name.startswith("1_") and "map.static_density=0.2" in jobs[1].name
+    for job, density in zip(jobs, (0.1, 0.2), strict=True):
+        assert "eval/success_rate" in scalar_tags(job)
+        assert load_checkpoint(job / "checkpoints" / "last.pt")["config"]["map"]["static_density"] == density
+
+
+def test_multirun_with_joblib_launcher(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    sweep = tmp_path / "sweep"
+    proc = run_train(
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "seed=1,2",
+        *TINY,
+        *PPO_TINY,
+        "train.total_frames=256",
+        f"hydra.sweep.dir={sweep}",
+    )
+    check_ok(proc)
+    jobs = _job_dirs(sweep)
+    assert len(jobs) == 2
+    seeds = sorted(load_checkpoint(j / "checkpoints" / "last.pt")["config"]["seed"] for j in jobs)
+    assert seeds == [1, 2]
+
+
+def test_resume_continues_the_frame_counter(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    check_ok(run_train(*TINY, *PPO_TINY, f"hydra.run.dir={first}"))
+    ckpt = first / "checkpoints" / "last.pt"
+    before = load_checkpoint(ckpt)
+    check_ok(
+        run_train(
+            *TINY, *PPO_TINY, "train.total_frames=1280", f"train.resume={ckpt}", f"hydra.run.dir={second}"
+        )
+    )
+    after = load_checkpoint(second / "checkpoints" / "last.pt")
+    assert (before["frames"], after["frames"]) == (768, 1280)
+    assert after["batches"] == 5
+    steps = [e.step for e in scalar_tags(second)["train/fps"]]
+    assert steps == [1024, 1280]  # the resumed run logs frames 769..1280 only
+    # the optimizer state carried over: Adam's step counter kept counting
+    step_before = before["optimizer"]["state"][0]["step"].item()
+    step_after = after["optimizer"]["state"][0]["step"].item()
+    assert step_after == step_before + 2 * 4 * 2  # 2 batches x 4 epochs x 2 minibatches
+
+
+def test_resume_with_a_different_model_or_fov_is_refused(tmp_path):
+    first = tmp_path / "first"
+    check_ok(run_train(*TINY, *PPO_TINY, "train.total_frames=256", f"hydra.run.dir={first}"))
+    ckpt = first / "checkpoints" / "last.pt"
+    proc = run_train(
+        *TINY, *PPO_TINY, "model.hidden=64", f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'b'}"
+    )
+    assert proc.returncode != 0
+    assert "model differs" in proc.stderr and "model.hidden" in proc.stderr and str(ckpt) in proc.stderr
+    proc = run_train(
+        *TINY, *PPO_TINY, "fov.size=7", f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'c'}"
+    )
+    assert proc.returncode != 0 and "observation shape" in proc.stderr
+    assert not (tmp_path / "b" / "checkpoints").exists() and not (tmp_path / "c" / "checkpoints").exists()
+
+
+def test_bad_cli_values_fail_before_training(tmp_path):
+    proc = run_train(*TINY, "train.total_frames=100", f"hydra.run.dir={tmp_path / 'r'}")
+    assert proc.returncode != 0 and "train.total_frames" in proc.stderr and "below one batch" in proc.stderr
+    proc = run_train("algo=sac", f"hydra.run.dir={tmp_path / 'r'}")
+    assert proc.returncode != 0 and "algo" in proc.stderr and "sac" in proc.stderr
+    assert not (tmp_path / "r" / "checkpoints").exists()
+
+
+def test_sigint_writes_a_loadable_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "train.py",
+        *TINY,
+        *PPO_TINY,
+        "train.total_frames=100000000",
+        f"hydra.run.dir={run}",
+    ]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        for line in proc.stdout:  # wait until the loop runs (signal handlers are installed)
+            lines.append(line)
+            if "frames 256/" in line or time.monotonic() > deadline:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = "".join(lines) + rest
+    assert proc.returncode == 130, out[-3000:]
+    assert "SIGINT" in out
+    ck = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
+    load_policy(run / "checkpoints" / "last.pt")
+    assert not [p for p in os.listdir(run / "checkpoints") if p.endswith(".tmp")]
