@@ -125,7 +125,7 @@ class GridNavEnv(EnvBase):
 
         # Window offsets into the padded grid, (S*S,) long.
         dr = torch.arange(self.fov, device=device)
-        self._win = (dr.view(-1, 1) * self.wp + dr.view(1, -1)).reshape(-1)
+        self._win = (dr.view(-1, 1) * self.wp + dr.view(1, -1)).reshape(-1).to(torch.int32)
         self._moves = torch.tensor(MOVES, dtype=torch.int64, device=device)
         lut = (FREE, PATH_DONE, PATH_AHEAD, GOAL) if s.guidance.observe else (FREE, FREE, FREE, GOAL)
         self._guide_lut = torch.tensor(lut, dtype=torch.float32, device=device)
@@ -307,7 +307,8 @@ class GridNavEnv(EnvBase):
             out = torch.empty(n, 2, s, s, device=self.device)
         r, c = pos[:, 0], pos[:, 1]
         # window top-left in padded coordinates is the robot cell itself
-        idx = ((self._cell_base(env_ids) + r * self.wp + c).unsqueeze(1) + self._win).view(-1)  # (n*S*S,)
+        corner = (self._cell_base(env_ids) + r * self.wp + c).to(torch.int32)
+        idx = (corner.unsqueeze(1) + self._win).view(-1)  # (n * S * S,) int32
         view = out[:, 0]
         view.copy_(self._static_flat.index_select(0, idx).view(n, s, s))  # 1 static / outside, 0 free
         if self.num_obstacles:
@@ -319,9 +320,12 @@ class GridNavEnv(EnvBase):
             occ.scatter_(1, slot, True)
             view.masked_fill_(occ[:, : s * s].view(n, s, s), MOVING)
         g = self._path_flat.index_select(0, idx).view(n, s * s)  # guidance index, -1 off the path
-        # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end)
-        code = (g >= 0).to(torch.int64) + (g > progress.unsqueeze(1)) + (g == path_len.unsqueeze(1))
-        out[:, 1].copy_(self._guide_lut.index_select(0, code.view(-1)).view(n, s, s))
+        # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end);
+        # compared in the grid's own small dtype, which is much cheaper than promoting to int64
+        code = (g >= 0).to(torch.uint8)
+        code += g > progress.to(g.dtype).unsqueeze(1)
+        code += g == path_len.to(g.dtype).unsqueeze(1)
+        out[:, 1].copy_(self._guide_lut.index_select(0, code.view(-1).to(torch.int64)).view(n, s, s))
         return out
 
     def _output(
