@@ -6,7 +6,7 @@ cell; the cell is *taken* when
 
 * another obstacle stands on it now,
 * the robot claims it this step (see :func:`step_obstacles`), or
-* another obstacle with a lower index claims the same cell this step (lowest index wins).
+* another obstacle claims the same cell this step (then every claimant is blocked).
 
 A blocked obstacle then, with probability ``p_wait``, stays put and tries again next step; otherwise it
 reverses direction (also staying put this step) and heads back along its route. Hence obstacles are
@@ -27,19 +27,6 @@ class ObstacleState:
     index: torch.Tensor  # (N, K) long, position along the route
     direction: torch.Tensor  # (N, K) long, +1 towards the route's goal, -1 towards its start
     cell: torch.Tensor  # (N, K) long, flat cell = routes[index]
-
-
-def contested(target: torch.Tensor) -> torch.Tensor:
-    """(N, K) bool: True where a lower-indexed obstacle claims the same cell ``target`` (N, K)."""
-    k = target.shape[1]
-    order = torch.arange(k, device=target.device)
-    key, perm = (target * k + order).sort(dim=1)  # equal cells adjacent, lower index first
-    cell_sorted = key // k
-    loses = torch.zeros_like(target, dtype=torch.bool)
-    loses[:, 1:] = cell_sorted[:, 1:] == cell_sorted[:, :-1]
-    out = torch.empty_like(loses)
-    out.scatter_(1, perm, loses)
-    return out
 
 
 def step_obstacles(
@@ -77,10 +64,13 @@ def step_obstacles(
     else:
         target = routes.gather(2, next_idx.unsqueeze(2)).squeeze(2).to(torch.int64)
 
-    grid = torch.zeros(cell.shape[0], num_cells, dtype=torch.bool, device=cell.device)
-    grid.scatter_(1, robot_claims, True)  # robot's cells are taken
-    grid.scatter_(1, cell, True)  # so are the obstacles' current cells
-    blocked = grid.gather(1, target) | contested(target)
+    # One count per cell: 2 where the robot or an obstacle is, +1 per obstacle claiming it. A target
+    # is free only if its count is exactly 1 (unoccupied, and no one else wants it).
+    grid = torch.zeros(cell.shape[0], num_cells, dtype=torch.uint8, device=cell.device)
+    grid.scatter_(1, robot_claims, 2)
+    grid.scatter_(1, cell, 2)
+    grid.scatter_add_(1, target, torch.ones_like(target, dtype=torch.uint8))
+    blocked = grid.gather(1, target) != 1
 
     waited = blocked & (uniform < p_wait)
     reversed_ = blocked & ~waited

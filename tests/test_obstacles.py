@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from hybridnav.env import make_env
-from hybridnav.obstacles import ObstacleState, contested, step_obstacles
+from hybridnav.obstacles import ObstacleState, step_obstacles
 from hybridnav.worlds import generate_worlds
 
 from conftest import compose_cfg
@@ -16,9 +16,19 @@ def crowded_worlds(count=32, seed=0):
     return generate_worlds(count, 40, gen, height=16, width=16, density=0.15), gen
 
 
-def test_contested_claims_lowest_index_wins():
-    target = torch.tensor([[5, 3, 5, 5, 3, 9]])
-    assert contested(target).tolist() == [[False, False, True, True, True, False]]
+def test_two_obstacles_claiming_one_free_cell_are_both_blocked():
+    # 0 -> 1 and 2 -> 1 on a row of cells; 4 walks alone into 5
+    routes = torch.tensor([[[0, 1, 0], [2, 1, 2], [4, 5, 4]]])
+    state = ObstacleState(
+        index=torch.zeros(1, 3, dtype=torch.int64),
+        direction=torch.ones(1, 3, dtype=torch.int64),
+        cell=torch.tensor([[0, 2, 4]]),
+    )
+    new, blocked, waited = step_obstacles(
+        routes, torch.full((1, 3), 3), state, torch.tensor([[9]]), torch.zeros(1, 3), 0.9, 16
+    )
+    assert blocked.tolist() == [[True, True, False]] and waited.tolist() == [[True, True, False]]
+    assert new.cell.tolist() == [[0, 2, 5]]
 
 
 def test_invariants_and_wait_frequency_over_long_rollouts():
