@@ -1,0 +1,74 @@
+"""PPO must actually learn: on a small fixed static map it reaches >= 90% greedy success.
+
+Fails when learning is broken (wrong advantages, a sign error in the loss, an optimizer that never
+steps, actions decoupled from observations, ...). About 150k frames; well under a minute on 2 cores.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from hybridnav.models import MLP
+from hybridnav.models.policies import greedy_policy
+from hybridnav.training import load_policy, run_settings, train
+from hybridnav.training.evaluate import GreedyEvaluator
+
+CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
+
+# 10x10, '@' blocked: walls force detours, so following the observed guidance has to be learnt.
+TINY_MAP = """\
+type octile
+height 10
+width 10
+map
+..........
+..@@@.....
+......@...
+.@....@...
+.@....@@..
+.@........
+...@@.....
+.......@..
+..@....@..
+..........
+"""
+
+
+def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path):
+    map_file = tmp_path / "tiny.map"
+    map_file.write_text(TINY_MAP)
+    overrides = [
+        "env=static",
+        "map=movingai",
+        f"map.path={map_file}",
+        "map.pool_size=64",
+        "train.total_frames=150000",
+        "train.num_envs=64",
+        "train.frames_per_batch=2048",
+        "algo.minibatch_size=512",
+        "train.eval_every=50000",
+        "train.eval_episodes=64",
+        "train.eval_image=false",
+        "train.num_threads=1",
+        "train.progress=lines",
+    ]
+    with initialize_config_dir(config_dir=CONF, version_base=None):
+        cfg = compose("config", overrides=overrides)
+    settings = run_settings(cfg)
+
+    # The task is not trivial: an untrained greedy policy rarely reaches the goal.
+    torch.manual_seed(0)
+    other = GreedyEvaluator(settings.world, 64, seed=12345)
+    untrained = other.run(greedy_policy(MLP((6, 15, 15), 5, hidden=128)))
+    assert untrained.success_rate < 0.5
+
+    result = train(cfg, tmp_path / "run")
+    assert result.frames == 151552
+    assert result.last_eval_success >= 0.9, f"greedy success {result.last_eval_success:.1%} after training"
+
+    # The saved policy generalises to start/goal pairs it never saw (another seed's worlds).
+    policy, _ = load_policy(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert other.run(policy).success_rate >= 0.9
