@@ -102,15 +102,27 @@ def _pad_to(x: torch.Tensor, length: int) -> torch.Tensor:
 def _paths_chunked(
     grids: PackedGrids, start: torch.Tensor, goal: torch.Tensor, chunk: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Shortest paths (M, L) and their move counts (M,), ``chunk`` searches at a time."""
+    """Shortest paths (M, L) and their move counts (M,), ``chunk`` searches at a time.
+
+    A chunk's BFS runs until its farthest target is reached, so searches are grouped by Manhattan
+    distance (a lower bound on the path length): short searches stop early instead of waiting for
+    the longest one of a mixed chunk.
+    """
+    w = grids.width
+    manhattan = (start // w - goal // w).abs() + (start % w - goal % w).abs()
+    order = manhattan.argsort()
     paths, moves, workspace = [], [], []
     for i in range(0, start.shape[0], chunk):
-        sl = slice(i, i + chunk)
-        p, d = shortest_paths_packed(grids[sl], start[sl], goal[sl], workspace)
+        sel = order[i : i + chunk]
+        p, d = shortest_paths_packed(grids.take(sel), start[sel], goal[sel], workspace)
         paths.append(p)
         moves.append(d)
     lmax = max(p.shape[1] for p in paths)
-    return torch.cat([_pad_to(p, lmax) for p in paths]), torch.cat(moves)
+    out_paths = torch.empty(start.shape[0], lmax, dtype=torch.int64, device=start.device)
+    out_moves = torch.empty(start.shape[0], dtype=torch.int64, device=start.device)
+    out_paths[order] = torch.cat([_pad_to(p, lmax) for p in paths])
+    out_moves[order] = torch.cat(moves)
+    return out_paths, out_moves
 
 
 def generate_worlds(

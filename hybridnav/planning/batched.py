@@ -71,8 +71,9 @@ class PackedGrids:
         words = self.words.unsqueeze(1).expand(m, k, hp, wd).reshape(m * k, hp, wd)
         return PackedGrids(words, self.height, self.width)
 
-    def __getitem__(self, sl: slice) -> PackedGrids:
-        return PackedGrids(self.words[sl], self.height, self.width)
+    def take(self, idx: torch.Tensor) -> PackedGrids:
+        """The grids at indices ``idx`` (n,) long."""
+        return PackedGrids(self.words[idx], self.height, self.width)
 
     def to_padded(self, cell: torch.Tensor) -> torch.Tensor:
         return (cell // self.width + 1) * (self.width + 2) + cell % self.width + 1
