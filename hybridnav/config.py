@@ -27,7 +27,7 @@ class MapSettings:
     static_density: float = 0.2  #: fraction of cells blocked on random maps, in [0, 1)
     path: str | None = None  #: MovingAI ``.map`` file (``map=movingai``)
     pool_size: int = 1024  #: worlds generated ahead of time, in one batch
-    pool_reuse: int = 32  #: episodes per world before the pool is regenerated
+    pool_reuse: int = 1  #: episodes per world before the pool is regenerated (1: a new world each)
     prefetch: bool = True  #: generate the next pool in a background thread
 
 

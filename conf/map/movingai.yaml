@@ -5,6 +5,6 @@ height: null
 width: null
 static_density: null
 pool_size: 1024
-pool_reuse: 32
+pool_reuse: 1
 # Generate the next pool in a background thread while this one is played.
 prefetch: true

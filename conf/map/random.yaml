@@ -8,6 +8,6 @@ path: null
 # time, into a pool of `pool_size`; each is used for `pool_reuse` episodes, then the pool is
 # regenerated. pool_reuse: 1 gives every episode a never-seen world.
 pool_size: 1024
-pool_reuse: 32
+pool_reuse: 1
 # Generate the next pool in a background thread while this one is played.
 prefetch: true

@@ -174,26 +174,37 @@ def _distance(waves: torch.Tensor, grids: PackedGrids, cell: torch.Tensor) -> to
 def _descend(
     waves: torch.Tensor, grids: PackedGrids, start: torch.Tensor, dist: torch.Tensor
 ) -> torch.Tensor:
-    """Shortest paths (M, max dist + 1) of unpadded cells from ``start`` to the source, padded with it."""
+    """Shortest paths (M, max dist + 1) of unpadded cells from ``start`` to the source, padded with it.
+
+    Each step looks at the four neighbours (up, down, left, right) in the previous wave and moves to
+    the first one found; a fifth candidate, the cell itself, is always "found", so a finished path
+    (or an unreachable start, ``dist`` 0) stays put.
+    """
     d_total, m, hp, wd = waves.shape
-    wp = grids.width + 2
+    dev = start.device
     flat = waves.view(-1)
-    offsets = torch.tensor([-wp, wp, -1, 1], device=start.device)  # up, down, left, right
-    grid_base = (torch.arange(m, device=start.device) * (hp * wd)).unsqueeze(1)
+    d_rows = torch.tensor([-1, 1, 0, 0, 0], device=dev)
+    d_cols = torch.tensor([0, 0, -1, 1, 0], device=dev)
+    grid_base = (torch.arange(m, device=dev) * (hp * wd)).unsqueeze(1)
     lmax = int(dist.max()) + 1 if m else 1
-    cur = grids.to_padded(start)
-    paths = torch.empty(m, lmax, dtype=torch.int64, device=start.device)
-    paths[:, 0] = cur
+    row = (start // grids.width + 1).unsqueeze(1)  # (M, 1) padded coordinates
+    col = (start % grids.width + 1).unsqueeze(1)
+    rows = torch.empty(m, lmax, dtype=torch.int64, device=dev)
+    cols = torch.empty(m, lmax, dtype=torch.int64, device=dev)
+    rows[:, :1], cols[:, :1] = row, col
     for t in range(1, lmax):
-        d = (dist - t).clamp(min=0)  # wave of the next cell; finished paths stay on the source
-        nb = cur.unsqueeze(1) + offsets  # (M, 4)
-        word, bit = _word_index(nb, wp, wd)
-        idx = (d * (m * hp * wd)).unsqueeze(1) + grid_base + word
-        ok = ((flat[idx] >> bit) & 1).bool() & (dist >= t).unsqueeze(1)
-        step = torch.where(ok.any(1), nb.gather(1, ok.to(torch.int8).argmax(1, keepdim=True)).squeeze(1), cur)
-        cur = step
-        paths[:, t] = cur
-    return grids.from_padded(paths)
+        d = (dist - t).clamp(min=0).unsqueeze(1)  # wave of the next cell
+        nr, nc = row + d_rows, col + d_cols  # (M, 5)
+        if wd == 1:
+            word, bit = nr, nc
+        else:
+            word, bit = nr * wd + nc // BITS, nc % BITS
+        found = ((flat[d * (m * hp * wd) + grid_base + word] >> bit) & 1).bool()
+        found[:, 4] = True  # the cell itself: the fallback
+        pick = found.to(torch.int8).argmax(1, keepdim=True)  # first neighbour found, else stay
+        row, col = nr.gather(1, pick), nc.gather(1, pick)
+        rows[:, t : t + 1], cols[:, t : t + 1] = row, col
+    return (rows - 1) * grids.width + cols - 1
 
 
 def bfs_waves(free: torch.Tensor, source: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
