@@ -247,3 +247,24 @@ def test_sigint_writes_a_loadable_checkpoint(tmp_path):
     assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
     load_policy(run / "checkpoints" / "last.pt")
     assert not [p for p in os.listdir(run / "checkpoints") if p.endswith(".tmp")]
+
+
+def test_slurm_launcher_config_composes():
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "train.py",
+            "hydra/launcher=slurm",
+            "hydra.launcher.partition=cpu",
+            "--cfg",
+            "hydra",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    check_ok(proc)
+    assert "hydra_submitit_launcher.submitit_launcher.SlurmLauncher" in proc.stdout
+    assert "partition: cpu" in proc.stdout and "cpus_per_task: 2" in proc.stdout

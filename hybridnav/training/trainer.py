@@ -121,6 +121,7 @@ def _make_collector(settings: RunSettings, policy: Any, env_seed: int, device: t
             total_frames=-1,
             device=device,
             auto_register_policy_transforms=False,  # the MLP policies need no env transforms
+            track_traj_ids=False,  # episode stats come from EpisodeTracker
         )
     world = settings.world
     factories = [
@@ -175,6 +176,8 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
         frames, batches = int(resume["frames"]), int(resume.get("batches", 0))
         best = resume.get("best_eval_success")
         torch.set_rng_state(resume["rng"]["torch"])
+        if device.type == "cuda" and resume["rng"].get("cuda"):
+            torch.cuda.set_rng_state_all(resume["rng"]["cuda"])
         env_seed = int(torch.randint(2**31 - 1, (1,)))  # fresh worlds, reproducible from the checkpoint
         log.info("resumed from %s at frame %d", t.resume, frames)
 
@@ -189,7 +192,10 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
             "best_eval_success": best,
             "obs_shape": obs_shape,
             "num_actions": 5,
-            "rng": {"torch": torch.get_rng_state()},
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+            },
         }
 
     total_batches = math.ceil(t.total_frames / t.frames_per_batch)

@@ -1,0 +1,133 @@
+"""End-to-end training throughput at the paper's defaults (``env=dynamic guidance=on``, 50x50 maps, the
+paper's MLP, PPO with 4 epochs per batch): frames/s of collection, of the update, and overall, and the
+update's achieved GFLOP/s against a plain matmul of the same shapes on the same machine.
+
+    python benchmarks/train_throughput.py                     # paper defaults, torch's thread count
+    python benchmarks/train_throughput.py --threads 1         # one intra-op thread
+    python benchmarks/train_throughput.py --batches 20 train.num_envs=128 algo.minibatch_size=2048
+
+Extra ``key=value`` arguments are Hydra overrides of ``conf/config.yaml``. This is a benchmark, not a
+test: nothing is asserted; the target on a 2-core CPU is 6,000 frames/s end to end (5M frames in under
+15 minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+
+from hybridnav.env import GridNavEnv
+from hybridnav.models import action_spec
+from hybridnav.training.algorithms import build_algorithm
+from hybridnav.training.config import run_settings
+from hybridnav.training.metrics import EpisodeTracker
+from hybridnav.training.trainer import obs_shape_of
+
+CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
+TARGET_FPS = 6000
+
+
+def linear_flops(batch: int, dims: list[int], input_grad: bool) -> tuple[int, int]:
+    """(forward, backward) FLOPs of a Linear stack ``dims[0] -> dims[1] -> ...`` on ``batch`` rows.
+
+    Backward = weight gradients for every layer + input gradients for every layer but the first (the
+    observation needs no gradient), each 2 * batch * in * out.
+    """
+    fwd = sum(2 * batch * i * o for i, o in zip(dims[:-1], dims[1:], strict=True))
+    bwd = fwd + sum(2 * batch * i * o for i, o in list(zip(dims[:-1], dims[1:], strict=True))[1:])
+    if input_grad:
+        bwd += 2 * batch * dims[0] * dims[1]
+    return fwd, bwd
+
+
+def matmul_gflops(m: int, k: int, n: int, seconds: float = 1.0) -> float:
+    """Achieved GFLOP/s of ``(m, k) @ (k, n)`` in float32, the update's dominant shape."""
+    a, b = torch.randn(m, k), torch.randn(k, n)
+    for _ in range(3):
+        a @ b
+    reps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        a @ b
+        reps += 1
+    return 2 * m * k * n * reps / (time.perf_counter() - start) / 1e9
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--batches", type=int, default=10, help="timed batches (after one warm-up)")
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. train.num_envs=128")
+    args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    with initialize_config_dir(config_dir=CONF, version_base=None):
+        cfg = compose("config", overrides=["env=dynamic", "guidance=on", "algo=ppo", *args.overrides])
+    s = run_settings(cfg)
+    t, a = s.train, s.algo
+    torch.manual_seed(s.seed)
+    obs_shape = obs_shape_of(s.world)
+    algo = build_algorithm(s, obs_shape, action_spec(), torch.device("cpu"))
+    env = GridNavEnv(s.world, num_envs=t.num_envs)
+    collector = Collector(
+        env,
+        algo.policy,
+        frames_per_batch=t.frames_per_batch,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+    )
+    tracker = EpisodeTracker()
+    it = iter(collector)
+
+    def one_batch() -> tuple[float, float]:
+        start = time.perf_counter()
+        batch = next(it)
+        mid = time.perf_counter()
+        tracker.update(batch)
+        algo.update(batch)
+        return mid - start, time.perf_counter() - mid
+
+    one_batch()  # warm-up: allocations, lazy storage
+    collect = update = 0.0
+    for _ in range(args.batches):
+        c, u = one_batch()
+        collect += c
+        update += u
+    collector.shutdown()
+    frames = args.batches * t.frames_per_batch
+
+    in_features = obs_shape[0] * obs_shape[1] * obs_shape[2]
+    h = s.model.hidden
+    mb = a.minibatch_size
+    af, ab = linear_flops(mb, [in_features, h, 5], input_grad=False)
+    cf, cb = linear_flops(mb, [in_features, h, 1], input_grad=False)
+    per_update = a.epochs * (t.frames_per_batch // mb) * (af + ab + cf + cb)
+    per_update += 2 * cf * t.frames_per_batch // mb  # GAE: critic on observation and next observation
+    achieved = per_update * args.batches / update / 1e9
+    peak = matmul_gflops(mb, in_features, h)
+
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads "
+          f"{torch.get_num_threads()}, torch {torch.__version__}")  # fmt: skip
+    print(
+        f"config: env={s.world.env.name} guidance={s.world.guidance.name} map {s.world.map.height}x"
+        f"{s.world.map.width} num_envs={t.num_envs} frames_per_batch={t.frames_per_batch} "
+        f"epochs={a.epochs} minibatch={mb} model={s.model.name}({in_features}->{h}->5)"
+    )
+    print(f"frames timed: {frames} ({args.batches} batches)")
+    print(f"collection: {frames / collect:10,.0f} frames/s")
+    print(f"update:     {frames / update:10,.0f} frames/s")
+    print(f"overall:    {frames / (collect + update):10,.0f} frames/s (target {TARGET_FPS:,})")
+    print(
+        f"update GFLOP/s: {achieved:.1f} achieved vs {peak:.1f} for a plain ({mb}x{in_features}) @ "
+        f"({in_features}x{h}) matmul ({100 * achieved / peak:.0f}%)"
+    )
+    print(f"5M frames at this rate: {5e6 / (frames / (collect + update)) / 60:.1f} min")
+
+
+if __name__ == "__main__":
+    main()
