@@ -35,6 +35,7 @@ from hybridnav.evaluation.policies import (
 from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, eval_settings, merge_env_config
 from hybridnav.rendering import save_episode
+from hybridnav.training.checkpoint import load_checkpoint, load_policy
 
 # Which checkpoint algorithms each learned policy name accepts.
 POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
@@ -48,8 +49,6 @@ def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolic
         ValueError: the file is truncated or not a hybridnav checkpoint, its model does not match
             its config, or it was trained with an algorithm that ``name`` does not run.
     """
-    from hybridnav.training.checkpoint import load_checkpoint, load_policy  # the training issue's API
-
     if not Path(path).is_file():
         raise FileNotFoundError(f"config key 'checkpoint': checkpoint file not found: {path}")
     try:

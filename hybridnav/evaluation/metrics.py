@@ -10,7 +10,8 @@ Definitions, over the N evaluated episodes (``docs/evaluation.md`` repeats them)
 * ``moving_cost``: mean over successful episodes of steps / Manhattan(start, goal) (G2RL).
 * ``detour_percentage``: mean over successful episodes of (steps - optimal) / optimal x 100, optimal
   being the length of the static shortest path, the guidance P_g (G2RL).
-* ``ms_per_step``: policy decision wall time per robot step, in milliseconds.
+* ``ms_per_step``: policy decision wall time per robot step, in milliseconds (a batched policy's
+  call is shared equally over the envs it decided for).
 
 Rates come with 95 % Wilson score intervals; means with a normal-approximation 95 % interval.
 Metrics over successful episodes are ``None`` when no episode succeeded.

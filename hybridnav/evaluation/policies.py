@@ -46,6 +46,7 @@ class Policy:
     """Base class: ``reset`` at the start of episodes, ``act`` every step."""
 
     name = "policy"
+    batched = True  #: one call decides for all N envs at the same cost (else only for active ones)
 
     def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
         """Envs ``env_ids`` (n,) long just started a new episode."""
@@ -86,6 +87,7 @@ class AStarReplan(Policy):
     """
 
     name = "astar_replan"
+    batched = False  # one A* search per live env
 
     def __init__(self) -> None:
         self._maps: dict[int, np.ndarray] = {}

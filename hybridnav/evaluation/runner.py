@@ -28,7 +28,7 @@ class RunResult:
 
     records: list[EpisodeRecord] = field(default_factory=list)
     traces: list[EpisodeTrace] = field(default_factory=list)  # the first ``record`` episodes
-    policy_seconds: float = 0.0
+    policy_seconds: float = 0.0  # decision time charged to the episodes' steps (see run_episodes)
 
 
 def outcome_title(policy: str, record: EpisodeRecord) -> str:
@@ -67,6 +67,10 @@ def run_episodes(
         seed: the seed the env's pool was generated with (written to every record).
         record: keep a trace for episodes with global index ``< record`` (for pictures).
         progress: optional ``tqdm`` bar, advanced by one per finished episode.
+
+    ``RunResult.policy_seconds`` is the wall time of the policy's decisions for the episodes' steps:
+    the whole call for a policy that decides only for live envs, the live envs' share of the call
+    for a batched one (``policy.batched``).
     """
     n = env.num_envs
     if episodes < n:
@@ -104,7 +108,11 @@ def run_episodes(
     while bool(active.any()):
         t0 = time.perf_counter()
         action = policy.act(env, td, active.to(env.device))
-        result.policy_seconds += time.perf_counter() - t0
+        spent = time.perf_counter() - t0
+        n_active = int(active.sum())
+        # A batched policy decides for all N envs at once: charge each live env 1/N of the call,
+        # so envs idling after their last episode do not inflate the time per decision.
+        result.policy_seconds += spent * n_active / n if policy.batched else spent
         td.set("action", action)
         out = env.step(td)["next"]
         ret += torch.where(active, out["reward"].reshape(n).cpu().double(), 0.0)
