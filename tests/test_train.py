@@ -83,6 +83,7 @@ def test_train_cli_logs_and_checkpoints(tmp_path, algo, extra, loss_tags):
     ea = EventAccumulator(str(run))
     ea.Reload()
     assert "config/text_summary" in ea.Tags()["tensors"]
+    assert "eval/episode" in ea.Tags()["images"]  # drawn by hybridnav.rendering
     last = load_checkpoint(run / "checkpoints" / "last.pt")
     assert last["algo"] == algo and last["frames"] == 768 and last["batches"] == 3
     assert last["obs_shape"] == [6, 15, 15]
@@ -194,19 +195,25 @@ def test_resume_continues_the_frame_counter(tmp_path):
 
 
 def test_resume_with_a_different_model_or_fov_is_refused(tmp_path):
-    first = tmp_path / "first"
-    check_ok(run_train(*TINY, *PPO_TINY, "train.total_frames=256", f"hydra.run.dir={first}"))
-    ckpt = first / "checkpoints" / "last.pt"
-    proc = run_train(
-        *TINY, *PPO_TINY, "model.hidden=64", f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'b'}"
-    )
-    assert proc.returncode != 0
-    assert "model differs" in proc.stderr and "model.hidden" in proc.stderr and str(ckpt) in proc.stderr
-    proc = run_train(
-        *TINY, *PPO_TINY, "fov.size=7", f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'c'}"
-    )
-    assert proc.returncode != 0 and "observation shape" in proc.stderr
-    assert not (tmp_path / "b" / "checkpoints").exists() and not (tmp_path / "c" / "checkpoints").exists()
+    # in process (same code path as the CLI, without three interpreter start-ups)
+    from hydra import compose, initialize_config_dir
+
+    from hybridnav.training import train
+
+    def cfg(*extra):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+            return compose("config", overrides=[*TINY, *PPO_TINY, "train.total_frames=256", *extra])
+
+    train(cfg(), tmp_path / "first")
+    ckpt = tmp_path / "first" / "checkpoints" / "last.pt"
+    with pytest.raises(ValueError, match=r"model differs.*model\.hidden=128 \(now 64\)") as err:
+        train(cfg("model.hidden=64", f"train.resume={ckpt}"), tmp_path / "b")
+    assert str(ckpt) in str(err.value)
+    with pytest.raises(ValueError, match="observation shape is \\[6, 15, 15\\].*\\[6, 7, 7\\]"):
+        train(cfg("fov.size=7", f"train.resume={ckpt}"), tmp_path / "c")
+    with pytest.raises(ValueError, match="env.dynamic_density"):
+        train(cfg("env.dynamic_density=0.05", f"train.resume={ckpt}"), tmp_path / "d")
+    assert not any((tmp_path / d).exists() for d in "bcd")
 
 
 def test_bad_cli_values_fail_before_training(tmp_path):
