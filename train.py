@@ -19,7 +19,7 @@ EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     result = train(cfg, HydraConfig.get().runtime.output_dir)
-    if result.stopped_by is not None and HydraConfig.get().mode.name == "RUN":
+    if result.stopped_by is not None:  # checkpoint written; a signal also ends a sweep
         sys.exit(EXIT_CODES[result.stopped_by])
     return result.best_eval_success  # the sweep objective
 
