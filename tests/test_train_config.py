@@ -132,3 +132,11 @@ def test_job_dirnames_are_readable_and_safe():
     assert job_dirname(1, "map.path=data/movingai/den312d.map") == "1_map.path=data-movingai-den312d.map"
     a, b = job_dirname(2, "x=" + "1" * 300), job_dirname(2, "x=" + "1" * 299 + "2")
     assert len(a) == MAX_NAME and a != b and a.startswith("2_x=111")
+
+
+def test_resume_needs_a_larger_budget(tmp_path):
+    train(compose_cfg(*TINY, "train.total_frames=256"), tmp_path / "a")
+    ckpt = tmp_path / "a" / "checkpoints" / "last.pt"
+    with pytest.raises(ValueError, match="train.total_frames.*not above the 256 frames"):
+        train(compose_cfg(*TINY, "train.total_frames=256", f"train.resume={ckpt}"), tmp_path / "b")
+    assert not (tmp_path / "b").exists()

@@ -160,6 +160,13 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
         resume_path = Path(t.resume)
         resume = load_checkpoint(resume_path)
         check_resume(resume, config, obs_shape, resume_path)
+    total_batches = math.ceil(t.total_frames / t.frames_per_batch)  # documented: rounded up
+    total_frames = total_batches * t.frames_per_batch
+    if resume is not None and int(resume["frames"]) >= total_frames:
+        raise ValueError(
+            f"config key 'train.total_frames' ({t.total_frames}) is not above the {resume['frames']} frames "
+            f"of checkpoint {t.resume}; raise it to train further"
+        )
 
     device = torch.device(t.device)
     if t.num_threads is not None:
@@ -197,14 +204,6 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
                 "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
             },
         }
-
-    total_batches = math.ceil(t.total_frames / t.frames_per_batch)
-    total_frames = total_batches * t.frames_per_batch
-    if frames >= total_frames:
-        raise ValueError(
-            f"config key 'train.total_frames' ({t.total_frames}) is not above the {frames} frames of "
-            f"checkpoint {t.resume}; raise it to train further"
-        )
 
     # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
     collector = _make_collector(settings, algo.policy, env_seed, device)
