@@ -5,7 +5,7 @@ At either end of the route it turns around, so it moves all episode. Before movi
 cell; the cell is *taken* when
 
 * another obstacle stands on it now,
-* the robot claims it this step (see :func:`step_obstacles`), or
+* the robot stands on it now (obstacles do not know where the robot is going), or
 * another obstacle claims the same cell this step (then every claimant is blocked).
 
 A blocked obstacle then, with probability ``p_wait``, stays put and tries again next step; otherwise it
@@ -45,7 +45,7 @@ def step_obstacles(
             1-D tensor and the (N, K) offset of each obstacle's route in it (no per-step copy).
         route_len: (N, K) long number of cells per route (>= 2).
         state: the obstacles now.
-        robot_claims: (N, C) long flat cells the robot holds this step (C >= 1); obstacles keep out.
+        robot_claims: (N, C) long flat cells the robot holds (its cell now); obstacles keep out.
         uniform: (N, K) float in [0, 1), one draw per obstacle for the wait-or-reverse choice.
         p_wait: probability that a blocked obstacle waits.
         num_cells: H * W.
@@ -78,3 +78,13 @@ def step_obstacles(
     new_idx = torch.where(blocked, idx, next_idx)
     new_dir = torch.where(reversed_, -direction, direction)
     return ObstacleState(index=new_idx, direction=new_dir, cell=new_cell), blocked, waited
+
+
+def robot_collides(
+    robot_from: torch.Tensor, robot_to: torch.Tensor, obstacles_from: torch.Tensor, obstacles_to: torch.Tensor
+) -> torch.Tensor:
+    """(N,) bool: the robot's move ``robot_from -> robot_to`` (N,) hits an obstacle moving
+    ``obstacles_from -> obstacles_to`` (N, K): it ends on an obstacle's new cell, or the two swap."""
+    onto = (obstacles_to == robot_to.unsqueeze(1)).any(1)
+    swap = ((obstacles_from == robot_to.unsqueeze(1)) & (obstacles_to == robot_from.unsqueeze(1))).any(1)
+    return onto | swap

@@ -152,16 +152,41 @@ def test_stepping_onto_a_waiting_obstacle_is_a_collision():
     assert (reward, term, success, collision) == (RC, True, False, True)
 
 
-def test_swapping_cells_with_an_obstacle_is_a_collision():
-    # the obstacle walks from A towards S; the robot steps onto A as the obstacle steps onto its cell
-    env = scenario("S.A..G", routes=[["A", (0, 1), "S"]], overrides=["env=dynamic"])
-    assert act(env, RIGHT)[0] == R2  # robot to (0,1); the obstacle may not enter it and waits/reverses
-    env.obstacles.cell[0, 0] = 2
-    env.obstacles.index[0, 0] = 0
-    env.obstacles.direction[0, 0] = 1  # heading for (0, 1), where the robot is
-    reward, term, _, success, collision = act(env, RIGHT)
-    assert env.obstacles.cell.tolist() == [[1]]  # it took the robot's old cell
+def test_robot_and_obstacle_entering_the_same_cell_collide():
+    # the obstacle walks from A towards S; robot and obstacle both step onto (0, 2)
+    env = scenario("S..A.G", routes=[["A", (0, 2), (0, 1), "S"]], overrides=["env=dynamic"])
+    assert act(env, RIGHT)[0] == R2  # robot (0, 1); obstacle (0, 3) -> (0, 2)
+    assert env.obstacles.cell.tolist() == [[2]]
+    env2 = scenario("S..A.G", routes=[["A", (0, 2), (0, 1), "S"]], overrides=["env=dynamic"])
+    act(env2, IDLE)  # obstacle to (0, 2), robot stays on S
+    reward, term, _, success, collision = act(env2, RIGHT)  # both head for (0, 1)
+    assert env2.obstacles.cell.tolist() == [[1]]
     assert (reward, term, success, collision) == (RC, True, False, True)
+
+
+def test_obstacles_see_where_the_robot_is_not_where_it_goes():
+    # robot on (0, 1) steps right to (0, 2); the obstacle on (0, 3) heads for (0, 2) too: collision.
+    # Had the robot stayed, the obstacle would have taken (0, 2) beside it without a collision.
+    env = scenario("S.A..G", routes=[[(0, 3), "A", (0, 1)]], overrides=["env=dynamic"])
+    assert act(env, RIGHT)[0] == R2
+    reward, term, *_ = act(env, RIGHT)
+    assert env.obstacles.cell.tolist() == [[2]]
+    assert (reward, term) == (RC, True)
+
+
+def test_swap_is_a_collision():
+    from hybridnav.obstacles import robot_collides
+
+    # robot 1 -> 2 while an obstacle goes 2 -> 1; a second env where the obstacle goes 2 -> 3
+    hit = robot_collides(
+        torch.tensor([1, 1]), torch.tensor([2, 2]), torch.tensor([[2], [2]]), torch.tensor([[1], [3]])
+    )
+    assert hit.tolist() == [True, False]
+    # ending on a cell an obstacle moves onto, or stays on
+    hit = robot_collides(
+        torch.tensor([0, 0]), torch.tensor([1, 1]), torch.tensor([[2], [1]]), torch.tensor([[1], [1]])
+    )
+    assert hit.tolist() == [True, True]
 
 
 def test_obstacles_never_step_onto_the_robot():
@@ -173,19 +198,17 @@ def test_obstacles_never_step_onto_the_robot():
     assert env.obstacles.cell.tolist() == [[1]]  # waiting next to the robot
 
 
-def test_without_collision_termination_obstacles_also_keep_out_of_the_robots_cell():
+def test_without_collision_termination_the_robot_stays_and_carries_on():
     env = scenario(
-        "S.A..G",
-        routes=[["A", (0, 1), "S"]],
+        JAM,
+        routes=[["A", "B"], ["B", "A"]],
         overrides=["env=dynamic", "env.collision_ends_episode=false", "env.p_wait=1.0"],
     )
-    act(env, RIGHT)  # robot at (0, 1)
-    env.obstacles.cell[0, 0] = 2
-    env.obstacles.index[0, 0] = 0
-    env.obstacles.direction[0, 0] = 1
-    reward, term, _, _, collision = act(env, RIGHT)  # the obstacle may not take (0, 1): it waits on (0, 2)
+    act(env, RIGHT)  # robot at (0, 1), beside the jammed pair
+    reward, term, _, _, collision = act(env, RIGHT)  # onto the waiting obstacle
     assert (reward, term, collision) == (RC, False, True)
-    assert env.pos.tolist() == [[0, 1]] and env.obstacles.cell.tolist() == [[2]]
+    assert env.pos.tolist() == [[0, 1]] and env.obstacles.cell.tolist() == [[2, 3]]
+    assert act(env, IDLE)[0] == R1  # and the episode goes on
 
 
 def test_truncation_is_not_termination():

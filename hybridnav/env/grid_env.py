@@ -14,7 +14,7 @@ from torchrl.envs import EnvBase
 from hybridnav.config import WorldSettings, env_settings
 from hybridnav.env.reward import guidance_reward
 from hybridnav.maps import load_movingai
-from hybridnav.obstacles import ObstacleState, step_obstacles
+from hybridnav.obstacles import ObstacleState, robot_collides, step_obstacles
 from hybridnav.worlds import Worlds, generate_worlds
 
 # Action ids and their (d_row, d_col).
@@ -57,12 +57,14 @@ class GridNavEnv(EnvBase):
     r_terminal, r2 for a step onto the next guidance cell, r1 + N_e * r3 for rejoining the path
     N_e cells further on, r1 otherwise (off the path, on a paid cell, idle).
 
-    **Dynamics.** The robot moves first and claims its new cell; then the obstacles move
-    (:mod:`hybridnav.obstacles`), treating that cell as taken. A collision is a move into a static
-    obstacle or off the map, ending on a cell an obstacle occupies after the step, or swapping cells
-    with an obstacle. With ``env.collision_ends_episode`` (default) it terminates the episode; else
-    the robot stays where it was, is paid r_collision and carries on (obstacles then also keep out of
-    the cell it left, so it can always fall back to it).
+    **Dynamics.** The robot and the obstacles move at the same time. Obstacles decide on the state at
+    the start of the step (:mod:`hybridnav.obstacles`): the robot's cell counts as taken, so they
+    never step onto the robot, but they do not know where it is going. A collision is a move into a
+    static obstacle or off the map, ending on a cell an obstacle occupies after the step (one that
+    stayed, or one that moved into the same cell) or swapping cells with an obstacle (which the
+    conflict rule already prevents; :func:`hybridnav.obstacles.robot_collides` checks it anyway).
+    With ``env.collision_ends_episode`` (default) it terminates the episode; else the robot stays
+    where it was (a cell no obstacle can have entered), is paid r_collision and carries on.
 
     **Termination.** ``terminated`` on the goal or a collision (when collisions end episodes);
     ``truncated`` once ``env.max_steps`` steps have passed (default H * W, more than any simple path,
@@ -375,25 +377,22 @@ class GridNavEnv(EnvBase):
         hit_static = self._static_flat.index_select(
             0, base + self._padded(new)
         ).bool()  # includes leaving the map
-        # The robot claims the cell it moves to (or keeps, after bumping into a wall); obstacles keep out.
-        claim = torch.where(hit_static.unsqueeze(1), old, new)
         old_cell = old[:, 0] * w + old[:, 1]
-        claim_cell = claim[:, 0] * w + claim[:, 1]
+        new_cell = new[:, 0] * w + new[:, 1]  # meaningless where hit_static (off the map): masked below
         if self.num_obstacles:
             prev_cells = self.obstacles.cell
-            claims = claim_cell.unsqueeze(1)
-            if not s.env.collision_ends_episode:  # the robot may fall back to its cell
-                claims = torch.stack([claim_cell, old_cell], 1)
-            routes = (self._routes_flat, self.route_base)
-            route_len = self.route_len
             u = torch.rand(prev_cells.shape, generator=self.rng, device=self.device)
+            # Obstacles see the robot where it is now, not where it is going.
             self.obstacles, _, _ = step_obstacles(
-                routes, route_len, self.obstacles, claims, u, s.env.p_wait, self.height * self.width
+                (self._routes_flat, self.route_base),
+                self.route_len,
+                self.obstacles,
+                old_cell.unsqueeze(1),
+                u,
+                s.env.p_wait,
+                self.height * self.width,
             )
-            ob = self.obstacles.cell
-            onto = (ob == claim_cell.unsqueeze(1)).any(1)
-            swap = ((prev_cells == claim_cell.unsqueeze(1)) & (ob == old_cell.unsqueeze(1))).any(1)
-            hit_moving = (onto | swap) & ~hit_static
+            hit_moving = robot_collides(old_cell, new_cell, prev_cells, self.obstacles.cell) & ~hit_static
         else:
             hit_moving = torch.zeros_like(hit_static)
         collision = hit_static | hit_moving
