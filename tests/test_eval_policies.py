@@ -52,9 +52,12 @@ HEAD_ON = """
 
 POCKET = """
     #####B###
+    #####.###
     S....A..G
     #########
-"""  # the only corridor; the obstacle steps between the corridor cell A and the pocket B above it
+"""  # the only corridor; the obstacle walks between the corridor cell A and the end B of a pocket
+# above it. The robot can pass only while the obstacle is at B, two cells away from the corridor:
+# anywhere nearer it could step into A as the robot does.
 
 
 def test_follower_collides_head_on_and_replanner_avoids():

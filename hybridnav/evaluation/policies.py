@@ -82,8 +82,11 @@ class AStarFollower(Policy):
 class AStarReplan(Policy):
     """Replan A* every step with the moving obstacles inside the field of view as static obstacles.
 
-    Obstacles outside the S x S field of view are unknown to the robot, as for the learned policy.
-    When the goal is cut off (by visible obstacles) the robot idles and replans next step.
+    Obstacles move at the same time as the robot and may step into any free neighbour of their cell,
+    so for the first move the planner also treats the cells next to a visible obstacle as blocked.
+    Obstacles never enter the robot's own cell, so waiting is always safe: the planner never collides
+    with an obstacle it can see. Obstacles outside the S x S field of view are unknown to the robot,
+    as for the learned policy. When the goal is cut off the robot idles and replans next step.
     """
 
     name = "astar_replan"
@@ -111,6 +114,12 @@ class AStarReplan(Policy):
             g = divmod(int(goal[i]), width)
             start = (int(pos[i, 0]), int(pos[i, 1]))
             grid[start] = False  # obstacles never share the robot's cell; keep A*'s input valid
+            orc = np.stack([o_r[i, visible[i]], o_c[i, visible[i]]], 1)
+            for dr, dc in MOVES[:4]:  # first moves into a cell a visible obstacle could enter: unsafe
+                r, c = start[0] + dr, start[1] + dc
+                if 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1] and len(orc):
+                    if (np.abs(orc - (r, c)).sum(1) <= 1).any():
+                        grid[r, c] = True
             if grid[g] or start == g:
                 continue
             route = astar(grid, start, g)
