@@ -140,3 +140,27 @@ def test_resume_needs_a_larger_budget(tmp_path):
     with pytest.raises(ValueError, match="train.total_frames.*not above the 256 frames"):
         train(compose_cfg(*TINY, "train.total_frames=256", f"train.resume={ckpt}"), tmp_path / "b")
     assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_update_leaves_the_collected_batch_untouched(algo):
+    from torchrl.collectors import Collector
+
+    from hybridnav.env import make_env
+    from hybridnav.models import action_spec
+    from hybridnav.training.algorithms import build_algorithm
+
+    extra = ["algo.learning_starts=0", "algo.batch_size=64"] if algo == "dqn" else ["algo.minibatch_size=128"]
+    cfg = compose_cfg(*[o for o in TINY if not o.startswith("algo.")], f"algo={algo}", *extra)
+    s = run_settings(cfg)
+    algo_ = build_algorithm(s, [6, 15, 15], action_spec(), torch.device("cpu"))
+    env = make_env(cfg, num_envs=16)
+    collector = Collector(env, algo_.policy, frames_per_batch=256, total_frames=-1)
+    batch = next(iter(collector))
+    collector.shutdown()
+    reward = batch.get(("next", "reward")).clone()
+    keys = set(batch.keys(True, True))
+    logs = algo_.update(batch)
+    assert torch.equal(batch.get(("next", "reward")), reward)  # reward scaling is the loss's business
+    assert set(batch.keys(True, True)) == keys  # no advantage / value keys leak into the caller's batch
+    assert any(k.startswith("loss/") for k in logs)

@@ -86,7 +86,7 @@ class DQN:
         """Store ``batch`` (N, T) in the replay buffer; after ``learning_starts`` frames run
         ``updates_per_batch`` gradient steps. Returns mean loss and diagnostics."""
         s = self.settings
-        flat = batch.select(*KEYS).reshape(-1)
+        flat = batch.select(*KEYS).copy().reshape(-1)  # shallow: the caller's batch is left as it was
         flat.set(("next", "reward"), flat.get(("next", "reward")) * s.reward_scale)
         self.buffer.extend(flat)
         self.frames_seen += flat.numel()

@@ -81,7 +81,7 @@ class PPO:
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One PPO update on ``batch`` (N, T); returns mean loss terms and diagnostics."""
         s = self.settings
-        batch = batch.exclude("logits")
+        batch = batch.exclude("logits").copy()  # shallow: the caller's batch is left as it was
         batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
         with torch.no_grad():
             self.advantage(batch)
