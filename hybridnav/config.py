@@ -82,19 +82,29 @@ class WorldSettings:
     seed: int = 0
 
 
-def _section(cfg: Any, name: str, cls: type) -> Any:
+def config_node(cfg: Any, name: str) -> dict:
+    """The node ``name`` of a composed config as a plain dict ({} when absent)."""
     node = cfg.get(name) if cfg is not None else None
     if node is None:
-        return cls()
+        return {}
     if isinstance(node, DictConfig):
         node = OmegaConf.to_container(node, resolve=True)
     if not isinstance(node, dict):
         raise ValueError(f"config key '{name}' must be a mapping, got {node!r}")
+    return node
+
+
+def build_section(cls: type, name: str, node: dict) -> Any:
+    """``cls(**node)``, rejecting keys ``cls`` does not declare with the dotted key named."""
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(node) - known)
     if unknown:
         raise ValueError(f"unknown config key '{name}.{unknown[0]}' (known: {sorted(known)})")
     return cls(**node)
+
+
+def _section(cfg: Any, name: str, cls: type) -> Any:
+    return build_section(cls, name, config_node(cfg, name))
 
 
 def _check_type(key: str, value: Any, kind: type | tuple[type, ...], allow_none: bool = False) -> None:

@@ -8,11 +8,10 @@ learned policy: the env config stored in the checkpoint, with whatever the comma
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
-
+from hybridnav.config import build_section, config_node
 from hybridnav.evaluation.policies import LEARNED, POLICIES
 
 ENV_GROUPS = ("map", "env", "guidance", "reward", "fov")
@@ -42,25 +41,6 @@ class PolicySettings:
     name: str = "astar"  #: one of astar, astar_replan, random, ppo, dqn
 
 
-def _node(cfg: Any, name: str) -> dict:
-    node = cfg.get(name) if cfg is not None else None
-    if node is None:
-        return {}
-    if isinstance(node, DictConfig):
-        node = OmegaConf.to_container(node, resolve=True)
-    if not isinstance(node, dict):
-        raise ValueError(f"config key '{name}' must be a mapping, got {node!r}")
-    return node
-
-
-def _build(cls: type, name: str, node: dict) -> Any:
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(node) - known)
-    if unknown:
-        raise ValueError(f"unknown config key '{name}.{unknown[0]}' (known: {sorted(known)})")
-    return cls(**node)
-
-
 def _int(key: str, value: Any, low: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"config key '{key}' must be an integer, got {value!r}")
@@ -77,8 +57,8 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
     Raises:
         ValueError: naming the dotted key and the bad value.
     """
-    ev = _build(EvalSettings, "eval", _node(cfg, "eval"))
-    pol = _build(PolicySettings, "policy", _node(cfg, "policy"))
+    ev = build_section(EvalSettings, "eval", config_node(cfg, "eval"))
+    pol = build_section(PolicySettings, "policy", config_node(cfg, "policy"))
     _int("eval.episodes", ev.episodes, 1)
     _int("eval.seed", ev.seed)
     _int("eval.num_envs", ev.num_envs, 1)

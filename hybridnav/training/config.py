@@ -9,13 +9,12 @@ also validates the environment part (:func:`hybridnav.config.env_settings`). Eve
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
-from hybridnav.config import WorldSettings, env_settings
+from hybridnav.config import WorldSettings, build_section, config_node, env_settings
 
 PPO_NAMES = ("ppo", "ppo_paper")
 DQN_NAMES = ("dqn",)
@@ -122,25 +121,6 @@ class RunSettings:
     @property
     def seed(self) -> int:
         return self.world.seed
-
-
-def _node(cfg: Any, name: str) -> dict:
-    node = cfg.get(name) if cfg is not None else None
-    if node is None:
-        return {}
-    if isinstance(node, DictConfig):
-        node = OmegaConf.to_container(node, resolve=True)
-    if not isinstance(node, dict):
-        raise ValueError(f"config key '{name}' must be a mapping, got {node!r}")
-    return node
-
-
-def _build(cls: type, name: str, node: dict) -> Any:
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(node) - known)
-    if unknown:
-        raise ValueError(f"unknown config key '{name}.{unknown[0]}' (known: {sorted(known)})")
-    return cls(**node)
 
 
 def _int(key: str, value: Any, low: int | None = None, allow_none: bool = False) -> None:
@@ -269,24 +249,24 @@ def run_settings(cfg: Any) -> RunSettings:
         FileNotFoundError: for a missing ``map.path``.
     """
     world = env_settings(cfg)
-    train = _build(TrainSettings, "train", _node(cfg, "train"))
+    train = build_section(TrainSettings, "train", config_node(cfg, "train"))
     _check_train(train)
 
-    algo_node = _node(cfg, "algo")
+    algo_node = config_node(cfg, "algo")
     name = algo_node.get("name", "ppo")
     _choice("algo.name", name, ALGO_NAMES)
     if name in PPO_NAMES:
-        algo: PPOSettings | DQNSettings = _build(PPOSettings, "algo", algo_node)
+        algo: PPOSettings | DQNSettings = build_section(PPOSettings, "algo", algo_node)
         _check_ppo(algo, train)
     else:
-        algo = _build(DQNSettings, "algo", algo_node)
+        algo = build_section(DQNSettings, "algo", algo_node)
         _check_dqn(algo)
 
-    model = _build(ModelSettings, "model", _node(cfg, "model"))
+    model = build_section(ModelSettings, "model", config_node(cfg, "model"))
     _choice("model.name", model.name, MODEL_NAMES)
     _int("model.hidden", model.hidden, 1)
 
-    logger = _build(LoggerSettings, "logger", _node(cfg, "logger"))
+    logger = build_section(LoggerSettings, "logger", config_node(cfg, "logger"))
     _choice("logger.name", logger.name, LOGGER_NAMES)
     _int("logger.flush_secs", logger.flush_secs, 1)
     return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger)
