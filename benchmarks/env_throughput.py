@@ -153,11 +153,16 @@ def main() -> None:
         res = run_child(str(n), args)
         res["vs_pogema"] = res["frames_per_s"] / peer["frames_per_s"]
         rows.append(res)
-        print(f"num_envs={n:5d}  {res['frames_per_s']:>11,.0f} frames/s  ({res['vs_pogema']:.1f}x POGEMA)", flush=True)
+        print(
+            f"num_envs={n:5d}  {res['frames_per_s']:>11,.0f} frames/s  ({res['vs_pogema']:.1f}x POGEMA)",
+            flush=True,
+        )
 
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} {platform.python_version()}"
+    py = f"{platform.python_implementation()} {platform.python_version()}"
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {py}"
     print(f"\nMachine: {machine}; overrides: {args.override or 'paper defaults'}\n")
-    print("| env | num_envs | frames/s | x POGEMA | ms/step | full reset (ms) | world gen (ms/world) | peak RSS (MB) |")
+    cols = ["env", "num_envs", "frames/s", "x POGEMA", "ms/step", "full reset (ms)", "world gen (ms/world)"]
+    print("| " + " | ".join([*cols, "peak RSS (MB)"]) + " |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     print(
         f"| POGEMA 1.4 (1 agent) | 1 | {peer['frames_per_s']:,.0f} | 1.0 | {peer['ms_per_step']:.3f} | "
@@ -165,7 +170,8 @@ def main() -> None:
     )
     for r in rows:
         print(
-            f"| hybridnav | {r['num_envs']} | {r['frames_per_s']:,.0f} | {r['vs_pogema']:.1f} | {r['ms_per_step']:.3f} | "
+            f"| hybridnav | {r['num_envs']} | {r['frames_per_s']:,.0f} | {r['vs_pogema']:.1f} | "
+            f"{r['ms_per_step']:.3f} | "
             f"{r['reset_ms']:.2f} | {r['world_gen_ms']:.2f} | {r['peak_rss_mb']:.0f} |"
         )
     if args.json:
