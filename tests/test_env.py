@@ -259,3 +259,23 @@ def test_given_worlds_are_played_in_order_and_cycle():
         done = out["next", "done"].squeeze(1)
         seen += env.world_id[done].tolist()
     assert seen[:7] == [0, 1, 2, 3, 4, 0, 1]
+
+
+def test_each_world_serves_pool_reuse_episodes_then_a_fresh_pool_comes():
+    env = make_env(
+        compose_cfg(
+            "env=static", "env.max_steps=2", "map.pool_size=4", "map.pool_reuse=3", "map.prefetch=false"
+        ),
+        num_envs=1,
+    )
+    td = env.reset()
+    drawn = [(env.pool_generation, int(env.world_id))]
+    while len(drawn) < 13:
+        td["action"] = torch.tensor([IDLE])
+        out, td = env.step_and_maybe_reset(td)
+        if out["next", "done"].item():
+            drawn.append((env.pool_generation, int(env.world_id)))
+    first = [w for g, w in drawn[:12]]
+    assert all(g == 0 for g, _ in drawn[:12]) and sorted(first) == sorted([0, 1, 2, 3] * 3)
+    assert sorted(first[:4]) == [0, 1, 2, 3]  # one pass over the pool at a time
+    assert drawn[12][0] == 1

@@ -231,12 +231,9 @@ class GridNavEnv(EnvBase):
             self.route_base = self._route_offsets(self.world_id)
         if self._given is not None:  # hand-given worlds play in order
             self._queue = torch.arange(fresh.size, device=self.device)
-        else:  # each world pool_reuse times, in seeded random order
-            order = [
-                torch.randperm(fresh.size, generator=self.rng, device=self.device)
-                for _ in range(s.map.pool_reuse)
-            ]
-            self._queue = torch.cat(order)
+        else:  # pool_reuse passes over the pool, each in a new seeded random order
+            self._queue = torch.randperm(fresh.size, generator=self.rng, device=self.device)
+            self._passes_left = s.map.pool_reuse - 1
         self._queue_pos = 0
         self.pool_generation = getattr(self, "pool_generation", -1) + 1
 
@@ -259,10 +256,16 @@ class GridNavEnv(EnvBase):
 
     # ------------------------------------------------------------------ worlds
     def _draw(self, count: int) -> torch.Tensor:
-        """The next ``count`` pool indices of the queue; a fresh pool first if the queue would run out
-        (all ``count`` worlds come from one pool)."""
+        """The next ``count`` pool indices of the queue. When this pass over the pool would run out, the
+        next pass starts (a new order) or, after ``map.pool_reuse`` passes, a fresh pool: all ``count``
+        worlds come from one pass. Given worlds instead cycle in order."""
         if self._given is None and self._queue_pos + count > self._queue.numel():
-            self._new_pool()  # given worlds instead cycle in order
+            if self._passes_left > 0:
+                self._queue = torch.randperm(self._queue.numel(), generator=self.rng, device=self.device)
+                self._queue_pos = 0
+                self._passes_left -= 1
+            else:
+                self._new_pool()
         steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
         self._queue_pos += count
         return self._queue[steps % self._queue.numel()]
