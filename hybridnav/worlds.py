@@ -150,7 +150,8 @@ def generate_worlds(
     if fixed_map is not None:
         fixed = torch.as_tensor(np.asarray(fixed_map), dtype=torch.bool, device=device)
         height, width = fixed.shape
-    assert height is not None and width is not None
+    if height is None or width is None:
+        raise ValueError("generate_worlds needs height and width, or a fixed_map")
     n_cells = height * width
     need = 2 + 2 * num_obstacles  # goal, start, obstacle starts and goals, all distinct
 
