@@ -30,6 +30,8 @@ PATH_AHEAD = 1.0  # guidance cell not reached yet
 PATH_DONE = 0.5  # guidance cell already reached (paid)
 GOAL = 2.0  # the goal, shown with or without guidance
 
+BLOCKED = -2  # grid value of static obstacles and of the padding outside the map
+
 
 class GridNavEnv(EnvBase):
     """N grid worlds with static and moving obstacles, stepped together (``batch_size == [N]``).
@@ -218,12 +220,12 @@ class GridNavEnv(EnvBase):
         self.worlds: Worlds = Worlds.cat(fresh, self.worlds.take(self.world_id)) if running else fresh
         w, h, p = self.worlds, self.half, self.worlds.size
         cell_dtype = torch.int16 if self.height * self.width < 2**15 else torch.int32
-        static = torch.ones(p, self.hp, self.wp, dtype=torch.uint8, device=self.device)
-        static[:, h : h + self.height, h : h + self.width] = w.blocked.to(torch.uint8)
-        self._static_flat = static.view(-1)  # (P * Hp * Wp,) 1 = static obstacle or outside
-        pidx = torch.full((p, self.hp, self.wp), -1, dtype=cell_dtype, device=self.device)
-        pidx[:, h : h + self.height, h : h + self.width] = w.path_index().view(p, self.height, self.width)
-        self._path_flat = pidx.view(-1)  # (P * Hp * Wp,) guidance index, -1 off the path
+        # One padded grid per world: BLOCKED for static obstacles and outside the map, -1 for a free
+        # cell off the guidance, else the cell's index along the guidance (one gather serves both).
+        grid = torch.full((p, self.hp, self.wp), BLOCKED, dtype=cell_dtype, device=self.device)
+        inner = w.path_index().view(p, self.height, self.width).to(cell_dtype)
+        grid[:, h : h + self.height, h : h + self.width] = inner.masked_fill(w.blocked, BLOCKED)
+        self._grid_flat = grid.view(-1)  # (P * Hp * Wp,)
         self._routes_flat = w.routes.to(cell_dtype).reshape(-1)  # (P * K * R,)
         self._route_stride = w.routes.shape[2]
         if running:  # episodes in flight now point at their copies at the end of the pool
@@ -314,8 +316,9 @@ class GridNavEnv(EnvBase):
         # window top-left in padded coordinates is the robot cell itself
         corner = (self._cell_base(env_ids) + r * self.wp + c).to(torch.int32)
         idx = (corner.unsqueeze(1) + self._win).view(-1)  # (n * S * S,) int32
+        g = self._grid_flat.index_select(0, idx).view(n, s * s)  # BLOCKED, -1 off the path, or index
         view = out[:, 0]
-        view.copy_(self._static_flat.index_select(0, idx).view(n, s, s))  # 1 static / outside, 0 free
+        view.copy_((g == BLOCKED).view(n, s, s))  # 1 static / outside, 0 free
         if self.num_obstacles:
             orow = cell // self.width - r.unsqueeze(1) + h
             ocol = cell % self.width - c.unsqueeze(1) + h
@@ -324,7 +327,6 @@ class GridNavEnv(EnvBase):
             occ = torch.zeros(n, s * s + 1, dtype=torch.bool, device=self.device)
             occ.scatter_(1, slot, True)
             view.masked_fill_(occ[:, : s * s].view(n, s, s), MOVING)
-        g = self._path_flat.index_select(0, idx).view(n, s * s)  # guidance index, -1 off the path
         # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end);
         # compared in the grid's own small dtype, which is much cheaper than promoting to int64
         code = (g >= 0).to(torch.uint8)
@@ -377,9 +379,7 @@ class GridNavEnv(EnvBase):
         old = self.pos
         new = old + self._moves[action]  # (N, 2)
         base = self._cell_base(None)
-        hit_static = self._static_flat.index_select(
-            0, base + self._padded(new)
-        ).bool()  # includes leaving the map
+        hit_static = self._grid_flat.index_select(0, base + self._padded(new)) == BLOCKED  # or off the map
         old_cell = old[:, 0] * w + old[:, 1]
         new_cell = new[:, 0] * w + new[:, 1]  # meaningless where hit_static (off the map): masked below
         if self.num_obstacles:
@@ -402,8 +402,9 @@ class GridNavEnv(EnvBase):
         final = torch.where(collision.unsqueeze(1), old, new)
         at_goal = (final[:, 0] * w + final[:, 1] == self.goal) & ~collision
 
-        prev_index = self._path_flat.index_select(0, base + self._padded(old)).to(torch.int64)
-        new_index = self._path_flat.index_select(0, base + self._padded(final)).to(torch.int64)
+        # the robot is never on a blocked cell, so these are guidance indices (-1 off the path)
+        prev_index = self._grid_flat.index_select(0, base + self._padded(old)).to(torch.int64)
+        new_index = self._grid_flat.index_select(0, base + self._padded(final)).to(torch.int64)
         reward, self.progress = guidance_reward(
             prev_index, new_index, self.progress, collision, at_goal, s.reward, s.guidance.reward
         )
