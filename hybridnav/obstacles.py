@@ -33,7 +33,7 @@ def step_obstacles(
     routes: torch.Tensor | tuple[torch.Tensor, torch.Tensor],
     route_len: torch.Tensor,
     state: ObstacleState,
-    robot_claims: torch.Tensor,
+    robot_cells: torch.Tensor,
     uniform: torch.Tensor,
     p_wait: float,
     num_cells: int,
@@ -45,7 +45,7 @@ def step_obstacles(
             1-D tensor and the (N, K) offset of each obstacle's route in it (no per-step copy).
         route_len: (N, K) long number of cells per route (>= 2).
         state: the obstacles now.
-        robot_claims: (N, C) long flat cells the robot holds (its cell now); obstacles keep out.
+        robot_cells: (N, C) long flat cells the robot stands on (its cell now); obstacles keep out.
         uniform: (N, K) float in [0, 1), one draw per obstacle for the wait-or-reverse choice.
         p_wait: probability that a blocked obstacle waits.
         num_cells: H * W.
@@ -67,7 +67,7 @@ def step_obstacles(
     # One count per cell: 2 where the robot or an obstacle is, +1 per obstacle claiming it. A target
     # is free only if its count is exactly 1 (unoccupied, and no one else wants it).
     grid = torch.zeros(cell.shape[0], num_cells, dtype=torch.uint8, device=cell.device)
-    grid.scatter_(1, robot_claims, 2)
+    grid.scatter_(1, robot_cells, 2)
     grid.scatter_(1, cell, 2)
     grid.scatter_add_(1, target, torch.ones_like(target, dtype=torch.uint8))
     blocked = grid.gather(1, target) != 1

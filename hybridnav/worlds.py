@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
+from hybridnav.planning.astar import astar
 from hybridnav.planning.batched import PackedGrids, reachable, shortest_paths_packed
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
@@ -229,8 +230,6 @@ def make_world(
     (row, col) cells, at least two; its obstacle starts on the first cell. Raises ``ValueError`` for
     an unsolvable start/goal or a broken route.
     """
-    from hybridnav.planning.astar import astar
-
     grid = np.asarray(blocked, dtype=bool)
     h, w = grid.shape
     if path is None:

@@ -135,7 +135,6 @@ class GridNavEnv(EnvBase):
         self._guide_lut = torch.tensor(lut, dtype=torch.float32, device=device)
         self._make_specs()
         self.rng = torch.Generator(device=device)
-        self._seed_value = s.seed
         self.rng.manual_seed(s.seed)
         self._new_pool()
         self._alloc_state()
@@ -426,7 +425,6 @@ class GridNavEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         seed = int(seed) if seed is not None else 0
-        self._seed_value = seed
         self._cancel_prefetch()
         self.rng.manual_seed(seed)
         if hasattr(self, "world_id"):
