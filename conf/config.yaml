@@ -30,6 +30,17 @@ train:
   log_every: 100000  # frames between console lines when no progress bar is shown
   progress: auto  # auto (bar on a TTY, log lines otherwise), bar, lines
   resume: null  # path of a checkpoint to continue from
+  imitation: null  # expert for a warm start before PPO: null (PPO from scratch), reactive, fov_replan
+
+# Imitation warm start (used when train.imitation names an expert; hybridnav/training/imitation.py).
+imitation:
+  rounds: 4  # round 0: the expert drives; later rounds: the learner drives, the expert labels (DAgger)
+  frames_per_round: 200000  # labelled states per round
+  epochs: 2  # passes over all data gathered so far, after each round
+  minibatch_size: 1024
+  lr: 1.0e-3  # Adam, cross-entropy on the expert's actions
+  num_envs: 256  # envs stepped together while collecting
+  critic_warmup_batches: 4  # first PPO batches train only the critic, so the cloned actor is kept
 
 hydra:
   run:

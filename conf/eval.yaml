@@ -36,6 +36,9 @@ eval:
   progress: true
   # Torch device of the env and the policy.
   device: cpu
+  # Actions of a learned policy: greedy (the argmax, deterministic) or sample (drawn from the PPO
+  # actor's distribution; torch's RNG is seeded from eval.seed). Classical policies: greedy only.
+  actions: greedy
 
 # The env seed is the evaluation seed (the worlds of pool c are seeded eval.seed + c).
 seed: ${eval.seed}

@@ -15,6 +15,9 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 MAP_KINDS = ("random", "movingai")
+#: ``env.action_mask``: none (the paper), static (static cells and the map edge), shield (also cells a
+#: visible moving obstacle could be on after the step).
+ACTION_MASKS = ("none", "static", "shield")
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,7 @@ class EnvSettings:
     p_wait: float = 0.9  #: probability that a blocked obstacle waits rather than reverses
     collision_ends_episode: bool = True  #: a collision terminates the episode as a failure
     max_steps: int | None = None  #: truncation limit; None means H * W
+    action_mask: str = "none"  #: ``"action_mask"`` output: ``none``, ``static`` or ``shield``
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,10 @@ class GuidanceSettings:
     name: str = "on"
     observe: bool = True  #: show the local path segment P_l in the observation
     reward: bool = True  #: pay the r2 / r1 + N_e * r3 guidance terms of Eq. 1
+    #: re-anchor the guidance at the robot: show the shortest static path from its current cell (descent
+    #: on the goal's distance field) and pay r2 for each new minimum distance to the goal (needs the
+    #: guidance on: observe or reward)
+    replan: bool = False
 
 
 @dataclass(frozen=True)
@@ -165,9 +173,17 @@ def env_settings(cfg: Any) -> WorldSettings:
     _check_type("env.max_steps", e.max_steps, int, allow_none=True)
     if e.max_steps is not None and e.max_steps < 1:
         raise ValueError(f"config key 'env.max_steps' must be >= 1 (or null for H*W), got {e.max_steps!r}")
+    if e.action_mask not in ACTION_MASKS:
+        raise ValueError(f"config key 'env.action_mask' must be one of {ACTION_MASKS}, got {e.action_mask!r}")
 
     _check_type("guidance.observe", g.observe, bool)
     _check_type("guidance.reward", g.reward, bool)
+    _check_type("guidance.replan", g.replan, bool)
+    if g.replan and not (g.observe or g.reward):
+        raise ValueError(
+            "config key 'guidance.replan' is true but the guidance is off (guidance.observe and "
+            "guidance.reward are false): there is no guidance to re-anchor; use guidance=on or replan=false"
+        )
     for key in ("r1", "r2", "r3", "r_collision", "r_terminal"):
         v = getattr(r, key)
         _check_type(f"reward.{key}", v, float)

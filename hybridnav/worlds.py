@@ -1,7 +1,8 @@
 """Worlds: everything about an episode that can be decided before it starts, generated in bulk.
 
-A world is a static map, the robot's start and goal, its A* guidance P_g, and the start, goal and
-route of every moving obstacle. Worlds are generated many at a time with the batched planner
+A world is a static map, the robot's start and goal, its A* guidance P_g, the goal's static distance
+field (for guidance re-anchored at the robot, ``guidance.replan``), and the start, goal and route of
+every moving obstacle. Worlds are generated many at a time with the batched planner
 (:mod:`hybridnav.planning.batched`) so that resetting an environment is a copy, not a search.
 
 All draws use the ``torch.Generator`` passed in; nothing touches global RNG state.
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 
 from hybridnav.planning.astar import astar
-from hybridnav.planning.batched import PackedGrids, reachable, shortest_paths_packed
+from hybridnav.planning.batched import PackedGrids, distance_field, shortest_paths_packed
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -31,6 +32,9 @@ class Worlds:
     path_len: torch.Tensor  # (P,) long, number of moves on the guidance (goal index)
     routes: torch.Tensor  # (P, K, R) long, obstacle routes, padded with their last cell
     route_len: torch.Tensor  # (P, K) long, cells on each route (>= 2)
+    # (P, H, W) int16 (int32 when H * W >= 2**15): 4-connected moves to the goal on the static map,
+    # -1 on static obstacles and cells cut off from the goal
+    goal_dist: torch.Tensor
 
     @property
     def size(self) -> int:
@@ -71,6 +75,7 @@ class Worlds:
             path_len=torch.cat([a.path_len, b.path_len]),
             routes=torch.cat([_pad_to(a.routes, lr), _pad_to(b.routes, lr)]),
             route_len=torch.cat([a.route_len, b.route_len]),
+            goal_dist=torch.cat([a.goal_dist, b.goal_dist.to(a.goal_dist.dtype)]),
         )
 
 
@@ -92,6 +97,17 @@ def _sample_cells(allowed: torch.Tensor, k: int, generator: torch.Generator) -> 
     keys = torch.rand(allowed.shape, generator=generator, device=allowed.device)
     keys = torch.where(allowed, keys, torch.full_like(keys, -1.0))
     return keys.topk(k, dim=1).indices
+
+
+def dist_dtype(height: int, width: int) -> torch.dtype:
+    """The compact dtype of :attr:`Worlds.goal_dist` on H x W maps (every distance is < H * W)."""
+    return torch.int16 if height * width < 2**15 else torch.int32
+
+
+def goal_distances(blocked: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """(M, H, W) goal distance fields of maps ``blocked`` (M, H, W) bool, goals ``goal`` (M,) long."""
+    dist = distance_field(PackedGrids.from_free(~blocked), goal)
+    return dist.to(dist_dtype(*blocked.shape[1:]))
 
 
 def _pad_to(x: torch.Tensor, length: int) -> torch.Tensor:
@@ -158,7 +174,7 @@ def generate_worlds(
 
     blocked = torch.zeros(count, height, width, dtype=torch.bool, device=device)
     goal = torch.zeros(count, dtype=torch.int64, device=device)
-    comp = torch.zeros(count, n_cells, dtype=torch.bool, device=device)
+    goal_dist = torch.zeros(count, height, width, dtype=dist_dtype(height, width), device=device)
     todo = torch.arange(count, device=device)
     for _attempt in range(MAX_ATTEMPTS):
         n = todo.numel()
@@ -170,11 +186,11 @@ def generate_worlds(
         if not bool(free.view(n, -1).any(1).all()):
             raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
         g = _sample_cells(free.reshape(n, -1), 1, generator).squeeze(1)
-        c = reachable(PackedGrids.from_free(free), g)
-        ok = c.sum(1) >= need
+        dist = goal_distances(maps, g)  # one full BFS from the goal: its component and distances
+        ok = (dist >= 0).view(n, -1).sum(1) >= need
         blocked[todo] = maps
         goal[todo] = g
-        comp[todo] = c
+        goal_dist[todo] = dist
         todo = todo[~ok]
         if todo.numel() == 0:
             break
@@ -185,7 +201,7 @@ def generate_worlds(
             f"{need} cells; lower map.static_density or env.dynamic_density, or use a larger map"
         )
 
-    allowed = comp.clone()
+    allowed = (goal_dist >= 0).view(count, n_cells)  # the goal's connected component
     allowed.scatter_(1, goal.unsqueeze(1), False)
     cells = _sample_cells(allowed, need - 1, generator)  # (P, 1 + 2K)
     start = cells[:, 0]
@@ -214,6 +230,7 @@ def generate_worlds(
         path_len=path_len,
         routes=routes,
         route_len=route_len,
+        goal_dist=goal_dist,
     )
 
 
@@ -249,6 +266,8 @@ def make_world(
     def flat(cells):
         return torch.tensor([r * w + c for r, c in cells], dtype=torch.int64)
 
+    blocked_t = torch.as_tensor(grid).unsqueeze(0)
+    goal_t = torch.tensor([goal[0] * w + goal[1]])
     rmax = max((len(r) for r in routes), default=2)
     route_t = (
         torch.stack([_pad_to(flat(r), rmax) for r in routes])
@@ -256,11 +275,12 @@ def make_world(
         else torch.zeros(0, 2, dtype=torch.int64)
     )
     return Worlds(
-        blocked=torch.as_tensor(grid).unsqueeze(0),
+        blocked=blocked_t,
         start=torch.tensor([start[0] * w + start[1]]),
-        goal=torch.tensor([goal[0] * w + goal[1]]),
+        goal=goal_t,
         path=flat(path).unsqueeze(0),
         path_len=torch.tensor([len(path) - 1]),
         routes=route_t.unsqueeze(0),
         route_len=torch.tensor([[len(r) for r in routes]], dtype=torch.int64).view(1, len(routes)),
+        goal_dist=goal_distances(blocked_t, goal_t),
     )

@@ -69,9 +69,10 @@ def test_cli_evaluates_a_trained_checkpoint_on_another_map_size(checkpoint, tmp_
         f"hydra.run.dir={out}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "success_rate" in proc.stdout and "ms_per_step" in proc.stdout
+    assert "success_rate" in proc.stdout and "ms_per_step" in proc.stdout and "timeout_stuck" in proc.stdout
     result = json.loads((out / "eval.json").read_text())
-    assert result["policy"] == "ppo" and result["episodes"] == 6
+    assert result["policy"] == "ppo" and result["episodes"] == 6 and result["actions"] == "greedy"
+    assert sum(o["count"] for o in result["outcomes"].values()) == 6
     assert result["trained"]["algo"] == "ppo" and result["trained"]["frames"] >= 512
     cfg = result["config"]
     # The overridden keys win; the rest of the env config is the checkpoint's.
@@ -106,8 +107,11 @@ def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_pat
     assert by_policy["astar_replan"]["collision_rate"] == 0.0
 
     report_main([str(sweep), "--out", str(tmp_path / "cmp"), "--title", "test"])
-    table = (tmp_path / "cmp.md").read_text().splitlines()
+    metrics_table, breakdown = (tmp_path / "cmp.md").read_text().split("\n\n")
+    table = metrics_table.splitlines()
     assert len(table) == 2 + 3 and "astar_replan" in table[3]
+    rows = breakdown.splitlines()
+    assert len(rows) == 2 + 3 and "collision_moving_entered" in rows[0] and "astar_replan" in rows[3]
     with Image.open(tmp_path / "cmp.png") as png:
         assert png.format == "PNG" and png.size[0] > 300
 
@@ -200,6 +204,17 @@ def _tiny_movingai(tmp: Path) -> str:
         (("map=movingai", "map.path=/no/such.map"), FileNotFoundError, r"'map\.path'.*/no/such\.map"),
         (("+eval.episode=3",), ValueError, r"unknown config key 'eval\.episode'"),
         (("policy.name=greedy",), ValueError, r"'policy\.name' must be one of"),
+        (
+            ("eval.actions=argmax",),
+            ValueError,
+            r"'eval\.actions' must be one of \('greedy', 'sample'\), got 'argmax'",
+        ),
+        (("eval.actions=sample",), ValueError, r"'eval\.actions' is 'sample' but policy=astar: a classical"),
+        (
+            ("policy=dqn", "checkpoint=/no/such/model.pt", "eval.actions=sample"),
+            ValueError,
+            r"'eval\.actions' is 'sample' but policy=dqn",
+        ),
     ],
     ids=[
         "no-episodes",
@@ -211,6 +226,9 @@ def _tiny_movingai(tmp: Path) -> str:
         "missing-map",
         "typo-key",
         "unknown-policy",
+        "unknown-actions",
+        "sample-classical",
+        "sample-dqn",
     ],
 )
 def test_bad_input(tmp_path, overrides, error, match):

@@ -14,9 +14,22 @@ from hybridnav.evaluation.metrics import (
     wilson_interval,
     write_episodes_csv,
 )
+from hybridnav.evaluation.outcomes import OUTCOMES, STUCK_MAX_CELLS, STUCK_WINDOW
 
 
-def rec(episode, success=False, collision=False, timeout=False, steps=10, optimal=8, manhattan=5, ret=0.0):
+def rec(
+    episode,
+    success=False,
+    collision=False,
+    timeout=False,
+    steps=10,
+    optimal=8,
+    manhattan=5,
+    ret=0.0,
+    outcome=None,
+):
+    if outcome is None:
+        outcome = "success" if success else "collision_static" if collision else "timeout_wander"
     return EpisodeRecord(
         episode=episode,
         seed=7,
@@ -24,6 +37,7 @@ def rec(episode, success=False, collision=False, timeout=False, steps=10, optima
         success=success,
         collision=collision,
         timeout=timeout,
+        outcome=outcome,
         steps=steps,
         optimal_length=optimal,
         manhattan=manhattan,
@@ -34,8 +48,8 @@ def rec(episode, success=False, collision=False, timeout=False, steps=10, optima
 RECORDS = [
     rec(0, success=True, steps=10, optimal=8, manhattan=5, ret=170.0),  # cost 2.0, detour 25 %
     rec(1, success=True, steps=6, optimal=6, manhattan=6, ret=150.0),  # cost 1.0, detour 0 %
-    rec(2, collision=True, steps=3, ret=-100.0),
-    rec(3, timeout=True, steps=40, ret=-40.0),
+    rec(2, collision=True, steps=3, ret=-100.0, outcome="collision_moving_entered"),
+    rec(3, timeout=True, steps=40, ret=-40.0, outcome="timeout_stuck"),
 ]
 
 
@@ -110,13 +124,70 @@ def test_episodes_csv_round_trip(tmp_path):
     write_episodes_csv(RECORDS, path)
     header = path.read_text().splitlines()[0].split(",")
     assert tuple(header) == CSV_COLUMNS
-    for col in ("episode", "seed", "success", "collision", "steps", "optimal_length", "return"):
+    for col in ("episode", "seed", "success", "collision", "outcome", "steps", "optimal_length", "return"):
         assert col in header
     assert read_episodes_csv(path) == RECORDS
+    assert [line.split(",")[-1] for line in path.read_text().splitlines()[1:]] == [r.outcome for r in RECORDS]
+
+
+def test_episodes_csv_without_outcomes_is_rejected(tmp_path):
+    path = tmp_path / "old.csv"
+    write_episodes_csv(RECORDS, path)
+    lines = [line.rsplit(",", 1)[0] for line in path.read_text().splitlines()]  # drop the last column
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=r"missing columns \['outcome'\]"):
+        read_episodes_csv(path)
+
+
+def test_summarize_outcome_breakdown_counts_rates_and_intervals():
+    records = RECORDS + [
+        rec(4, collision=True, outcome="collision_moving_entered"),
+        rec(5, timeout=True, outcome="timeout_lost"),
+    ]
+    m = summarize(records)
+    assert list(m["outcomes"]) == list(OUTCOMES)
+    counts = {k: v["count"] for k, v in m["outcomes"].items()}
+    assert counts == {
+        "success": 2,
+        "collision_static": 0,
+        "collision_moving_entered": 2,
+        "collision_moving_stayed": 0,
+        "collision_moving_swap": 0,
+        "timeout_lost": 1,
+        "timeout_stuck": 1,
+        "timeout_wander": 0,
+    }
+    entered = m["outcomes"]["collision_moving_entered"]
+    assert entered["rate"] == pytest.approx(2 / 6)
+    assert entered["ci95"] == pytest.approx(list(wilson_interval(2, 6)))
+    assert m["outcomes"]["collision_static"]["ci95"] == pytest.approx(list(wilson_interval(0, 6)))
+    # The classes partition the episodes; collision and timeout classes add up to those rates.
+    assert sum(v["rate"] for v in m["outcomes"].values()) == pytest.approx(1.0)
+    assert m["outcomes"]["success"]["rate"] == m["success_rate"]
+    assert sum(v["count"] for k, v in m["outcomes"].items() if k.startswith("collision")) == m["collisions"]
+    assert sum(v["count"] for k, v in m["outcomes"].items() if k.startswith("timeout")) == m["timeouts"]
+    assert m["outcome_params"] == {"stuck_window": STUCK_WINDOW, "stuck_max_cells": STUCK_MAX_CELLS}
+
+
+@pytest.mark.parametrize(
+    "flags, outcome, match",
+    [
+        ({"success": True}, "timeout_lost", "contradicts"),
+        ({"collision": True}, "success", "contradicts"),
+        ({"timeout": True}, "collision_static", "contradicts"),
+        ({"timeout": True, "collision": True}, "timeout_stuck", "contradicts"),
+        ({"timeout": True}, "lost", "must be one of"),
+    ],
+)
+def test_episode_record_rejects_an_outcome_its_flags_contradict(flags, outcome, match):
+    with pytest.raises(ValueError, match=match):
+        rec(9, outcome=outcome, **flags)
 
 
 def test_format_table_lists_every_metric():
     table = format_table(summarize(RECORDS, 0.01), title="policy=x")
-    for key in ("success_rate", "collision_rate", "timeout_rate", "average_reward", "moving_cost"):
+    for key in ("success_rate", "collision_rate", "timeout_rate", "average_reward", "moving_cost", *OUTCOMES):
         assert key in table
     assert "50.0%" in table and "policy=x" in table
+    entered = next(line for line in table.splitlines() if "collision_moving_entered" in line)
+    assert "25.0%" in entered and "n=1" in entered

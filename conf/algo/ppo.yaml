@@ -14,3 +14,6 @@ critic_loss: smooth_l1
 normalize_advantage: true
 max_grad_norm: 0.5
 reward_scale: 0.01
+# Linear learning-rate decay to 0 over train.total_frames; orthogonal initialisation of both nets.
+anneal_lr: false
+ortho_init: false

@@ -15,3 +15,6 @@ critic_loss: l2
 normalize_advantage: true
 max_grad_norm: 0.5
 reward_scale: 1.0
+# Linear learning-rate decay to 0 over train.total_frames; orthogonal initialisation of both nets.
+anneal_lr: false
+ortho_init: false

@@ -8,3 +8,7 @@ collision_ends_episode: true
 # Step limit (truncation). null = H * W, longer than any simple path, so an A* follower can
 # always finish.
 max_steps: null
+# Action mask output "action_mask" (N, 5) bool, True = allowed, read by masked actors:
+# none (the paper: no mask), static (moves into static cells or off the map are masked), shield (also
+# moves into a cell a visible moving obstacle stands on or next to). Idle is never masked.
+action_mask: none

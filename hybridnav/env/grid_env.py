@@ -12,7 +12,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from hybridnav.config import WorldSettings, env_settings
-from hybridnav.env.reward import guidance_reward
+from hybridnav.env.reward import descent_reward, guidance_reward
 from hybridnav.maps import load_movingai
 from hybridnav.obstacles import ObstacleState, robot_collides, step_obstacles
 from hybridnav.worlds import Worlds, generate_worlds
@@ -27,7 +27,7 @@ FREE = 0.0
 STATIC = 1.0  # static obstacle or outside the map
 MOVING = -1.0  # moving obstacle
 PATH_AHEAD = 1.0  # guidance cell not reached yet
-PATH_DONE = 0.5  # guidance cell already reached (paid)
+PATH_DONE = 0.5  # guidance cell already reached (paid); not used with guidance.replan
 GOAL = 2.0  # the goal, shown with or without guidance
 
 BLOCKED = -2  # grid value of static obstacles and of the padding outside the map
@@ -45,19 +45,40 @@ class GridNavEnv(EnvBase):
 
     **Action** ``"action"``: ``Categorical(5)``, shape (N,): 0 Up, 1 Down, 2 Left, 3 Right, 4 Idle.
 
+    **Action mask** ``"action_mask"``: bool (N, 5), True where the action is allowed, in every output
+    (reset and step) and in the observation spec, unless ``env.action_mask = none`` (the paper: no such
+    key). ``static`` masks moves into a static obstacle or off the map (the robot knows its static map).
+    ``shield`` also masks moves into a cell a moving obstacle inside the S x S field of view could be on
+    after the step: a cell it stands on (it may wait) or a 4-neighbour of one (it may move there). Idle is
+    never masked: obstacles never enter the robot's cell. So an agent taking only allowed actions never
+    hits a static cell and, with ``shield`` and S >= 5, never a moving obstacle (one that could reach a
+    cell next to the robot is at most 2 cells away, so in view). The mask describes the state the output
+    shows, i.e. the choice of the next step. It only informs the policy (a masked actor, see
+    :mod:`hybridnav.models.policies`): a masked action sent to :meth:`step` still executes, with its
+    usual consequences.
+
     **Observation** ``"observation"``: float32 (N, 2 * N_t, S, S), S = ``fov.size``, N_t =
     ``fov.stack``; the last N_t frames, oldest first, each two channels centred on the robot:
 
     * channel 2t, the field of view: 0 free, 1 static obstacle or outside the map, -1 moving obstacle;
     * channel 2t + 1, the guidance P_l: 1 a guidance cell not reached yet, 0.5 one already reached,
       2 the goal, 0 elsewhere. With ``guidance.observe = false`` only the goal (2) is shown.
+      With ``guidance.replan = true`` the guidance is re-anchored at the robot every frame: 1 marks the
+      cells of the shortest static path from the robot's own cell (its cell included) to the goal,
+      found by descent on the goal's static distance field (neighbours tried up, down, left, right:
+      the same tie-break as the stored P_g, so at the start it is P_g), its first ``2 * (S - 1)`` moves
+      wherever they fall in the window; 2 the goal; 0.5 never appears (there is no "reached" part of
+      a path that starts at the robot). A robot that leaves P_g is never lost: its path is in view.
 
     After a reset all N_t frames equal the first one. Also in every output: ``"success"`` and
     ``"collision"``, bool (N, 1), what ended (or happened in) the last step.
 
     **Reward** ``"reward"`` (N, 1), Eq. 1 as read in :mod:`hybridnav.env.reward`: r_collision,
     r_terminal, r2 for a step onto the next guidance cell, r1 + N_e * r3 for rejoining the path
-    N_e cells further on, r1 otherwise (off the path, on a paid cell, idle).
+    N_e cells further on, r1 otherwise (off the path, on a paid cell, idle). With ``guidance.replan``
+    the guidance term reads "the next guidance cell" as one move closer to the goal than ever before
+    this episode: r2 for a step that reaches a new minimum static distance to the goal, r1 otherwise
+    (so walking back and forth pays r1); r_collision and r_terminal as above.
 
     **Dynamics.** The robot and the obstacles move at the same time. Obstacles decide on the state at
     the start of the step (:mod:`hybridnav.obstacles`): the robot's cell counts as taken, so they
@@ -133,6 +154,8 @@ class GridNavEnv(EnvBase):
         self._moves = torch.tensor(MOVES, dtype=torch.int64, device=device)
         lut = (FREE, PATH_DONE, PATH_AHEAD, GOAL) if s.guidance.observe else (FREE, FREE, FREE, GOAL)
         self._guide_lut = torch.tensor(lut, dtype=torch.float32, device=device)
+        self._replan = s.guidance.replan
+        self._replan_moves = 2 * (self.fov - 1)  # moves of the re-anchored path walked per frame
         self._make_specs()
         self.rng = torch.Generator(device=device)
         self.rng.manual_seed(s.seed)
@@ -151,6 +174,10 @@ class GridNavEnv(EnvBase):
             shape=(n,),
             device=self.device,
         )
+        if self.settings.env.action_mask != "none":
+            self.observation_spec["action_mask"] = Binary(
+                n=5, shape=(n, 5), dtype=torch.bool, device=self.device
+            )
         self.action_spec = Categorical(5, shape=(n,), dtype=torch.int64, device=self.device)
         self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32, device=self.device)
         self.done_spec = Composite(
@@ -225,6 +252,8 @@ class GridNavEnv(EnvBase):
         inner = w.path_index().view(p, self.height, self.width).to(cell_dtype)
         grid[:, h : h + self.height, h : h + self.width] = inner.masked_fill(w.blocked, BLOCKED)
         self._grid_flat = grid.view(-1)  # (P * Hp * Wp,)
+        if self._replan:
+            self._descent_tables()
         self._routes_flat = w.routes.to(cell_dtype).reshape(-1)  # (P * K * R,)
         self._route_stride = w.routes.shape[2]
         if running:  # episodes in flight now point at their copies at the end of the pool
@@ -238,6 +267,32 @@ class GridNavEnv(EnvBase):
         self._queue_pos = 0
         self.pool_generation = getattr(self, "pool_generation", -1) + 1
 
+    def _descent_tables(self) -> None:
+        """With ``guidance.replan``: the pool's goal distances and descent successors, padded like the grid.
+
+        ``_dist_flat`` (P * Hp * Wp,) holds each cell's static distance to its world's goal (-1 blocked,
+        outside or cut off); ``_succ_flat`` (P * Hp * Wp,) int32 the flat padded index of the cell one
+        move closer, the first of up, down, left, right (the goal and unreachable cells: themselves).
+        """
+        w, h, p, hh, ww = self.worlds, self.half, self.worlds.size, self.height, self.width
+        dist = torch.full((p, self.hp, self.wp), -1, dtype=w.goal_dist.dtype, device=self.device)
+        dist[:, h : h + hh, h : h + ww] = w.goal_dist
+        inner = dist[:, h : h + hh, h : h + ww]  # (P, H, W)
+        neighbours = (  # (offset in the padded grid, distance of that neighbour (P, H, W))
+            (-self.wp, dist[:, h - 1 : h - 1 + hh, h : h + ww]),
+            (self.wp, dist[:, h + 1 : h + 1 + hh, h : h + ww]),
+            (-1, dist[:, h : h + hh, h - 1 : h - 1 + ww]),
+            (1, dist[:, h : h + hh, h + 1 : h + 1 + ww]),
+        )
+        offset = torch.zeros(p, hh, ww, dtype=torch.int32, device=self.device)
+        for off, nb in reversed(neighbours):  # the first one found wins
+            offset.masked_fill_((nb == inner - 1) & (inner > 0), off)
+        succ = torch.arange(p * self.hp * self.wp, dtype=torch.int32, device=self.device)
+        succ = succ.view(p, self.hp, self.wp)
+        succ[:, h : h + hh, h : h + ww] += offset
+        self._dist_flat = dist.view(-1)
+        self._succ_flat = succ.view(-1)
+
     def _alloc_state(self) -> None:
         n, k, dev = self.num_envs, self.num_obstacles, self.device
         self.world_id = torch.zeros(n, dtype=torch.int64, device=dev)  # index into self.worlds
@@ -245,6 +300,7 @@ class GridNavEnv(EnvBase):
         self.goal = torch.zeros(n, dtype=torch.int64, device=dev)  # flat cell
         self.path_len = torch.ones(n, dtype=torch.int64, device=dev)  # moves on the guidance
         self.progress = torch.zeros(n, dtype=torch.int64, device=dev)  # highest guidance index reached
+        self.best_dist = torch.zeros(n, dtype=torch.int64, device=dev)  # replan: lowest goal distance yet
         self.steps = torch.zeros(n, dtype=torch.int64, device=dev)
         self.route_len = torch.full((n, k), 2, dtype=torch.int64, device=dev)  # cells per route
         self.route_base = torch.zeros(n, k, dtype=torch.int64, device=dev)  # offsets into the routes
@@ -285,6 +341,8 @@ class GridNavEnv(EnvBase):
         self.goal[env_ids] = w.goal[pool_ids]
         self.path_len[env_ids] = w.path_len[pool_ids]
         self.progress[env_ids] = 0
+        if self._replan:
+            self.best_dist[env_ids] = w.goal_dist.view(w.size, -1)[pool_ids, start].to(torch.int64)
         self.steps[env_ids] = 0
         self.obstacles.index[env_ids] = 0
         self.obstacles.direction[env_ids] = 1
@@ -328,11 +386,37 @@ class GridNavEnv(EnvBase):
             view.masked_fill_(occ[:, : s * s].view(n, s, s), MOVING)
         # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end);
         # compared in the grid's own small dtype, which is much cheaper than promoting to int64
-        code = (g >= 0).to(torch.uint8)
-        code += g > progress.to(g.dtype).unsqueeze(1)
-        code += g == path_len.to(g.dtype).unsqueeze(1)
+        if self._replan and self.settings.guidance.observe:
+            code = self._descent_code(corner, r, c, self._cell_base(env_ids))
+            code.masked_fill_(g == path_len.to(g.dtype).unsqueeze(1), 3)
+        else:
+            code = (g >= 0).to(torch.uint8)
+            code += g > progress.to(g.dtype).unsqueeze(1)
+            code += g == path_len.to(g.dtype).unsqueeze(1)
         out[:, 1].copy_(self._guide_lut.index_select(0, code.view(-1).to(torch.int64)).view(n, s, s))
         return out
+
+    def _descent_code(
+        self, corner: torch.Tensor, r: torch.Tensor, c: torch.Tensor, base: torch.Tensor
+    ) -> torch.Tensor:
+        """(n, S * S) uint8: 2 on the re-anchored path's cells in each window, 0 elsewhere.
+
+        ``corner`` (n,) int32 is each window's top-left in the flat padded pool, ``r``, ``c`` (n,) the
+        robots' rows and columns, ``base`` (n,) their worlds' offsets. The path is walked from the robot's
+        cell for ``2 * (S - 1)`` moves, one gather per move for all envs at once (it stays on the goal).
+        """
+        n, s, wp = corner.shape[0], self.fov, self.wp
+        walk = torch.empty(self._replan_moves + 1, n, dtype=torch.int32, device=self.device)  # (T+1, n)
+        walk[0] = corner + self.half * (wp + 1)  # the robot's cell
+        for t in range(self._replan_moves):
+            torch.index_select(self._succ_flat, 0, walk[t], out=walk[t + 1])
+        local = walk - base.to(torch.int32)  # index inside the robot's padded world grid (int32: cheaper)
+        row = local // wp - r.to(torch.int32)  # window coordinates: the window's top-left is padded (r, c)
+        col = local % wp - c.to(torch.int32)
+        inside = (row >= 0) & (row < s) & (col >= 0) & (col < s)
+        # cells outside the window land on the robot's own slot, which is on the path anyway
+        slot = torch.where(inside, row * s + col, self.half * (s + 1)).t()  # (n, T + 1)
+        return torch.zeros(n, s * s, dtype=torch.uint8, device=self.device).scatter_(1, slot, 2)
 
     def _output(
         self, reward=None, terminated=None, truncated=None, success=None, collision=None
@@ -347,9 +431,38 @@ class GridNavEnv(EnvBase):
             "truncated": false if truncated is None else truncated,
         }
         out["done"] = out["terminated"] | out["truncated"]
+        if self.settings.env.action_mask != "none":
+            out["action_mask"] = self.action_mask()
         if reward is not None:
             out["reward"] = reward
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def action_mask(self, mode: str | None = None) -> torch.Tensor:
+        """(N, 5) bool, True where an action is allowed now (see the class docstring).
+
+        Args:
+            mode: ``none`` (all allowed), ``static`` or ``shield``; None means ``env.action_mask``.
+        """
+        mode = self.settings.env.action_mask if mode is None else mode
+        n, h = self.num_envs, self.half
+        allowed = torch.ones(n, 5, dtype=torch.bool, device=self.device)
+        if mode == "none":
+            return allowed
+        if mode not in ("static", "shield"):
+            raise ValueError(f"action_mask: mode must be 'none', 'static' or 'shield', got {mode!r}")
+        target = self.pos.unsqueeze(1) + self._moves[:IDLE]  # (N, 4, 2) cells of the four moves
+        flat = (target[..., 0] + h) * self.wp + target[..., 1] + h  # (N, 4) in the padded grid
+        cells = self._grid_flat.index_select(0, (self._cell_base(None).unsqueeze(1) + flat).view(-1))
+        allowed[:, :IDLE] = cells.view(n, IDLE) != BLOCKED  # static obstacle or outside the map
+        if mode == "shield" and self.num_obstacles:
+            o_row = self.obstacles.cell // self.width  # (N, K)
+            o_col = self.obstacles.cell % self.width
+            r, c = self.pos[:, :1], self.pos[:, 1:]  # (N, 1)
+            visible = ((o_row - r).abs() <= h) & ((o_col - c).abs() <= h)  # (N, K) in the S x S view
+            dist = (target[..., :1] - o_row.unsqueeze(1)).abs() + (target[..., 1:] - o_col.unsqueeze(1)).abs()
+            threat = ((dist <= 1) & visible.unsqueeze(1)).any(-1)  # (N, 4): on or next to an obstacle
+            allowed[:, :IDLE] &= ~threat
+        return allowed
 
     # ------------------------------------------------------------------ EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
@@ -407,6 +520,11 @@ class GridNavEnv(EnvBase):
         reward, self.progress = guidance_reward(
             prev_index, new_index, self.progress, collision, at_goal, s.reward, s.guidance.reward
         )
+        if self._replan:  # Eq. 1 on the re-anchored guidance: new minimum distances to the goal pay r2
+            new_dist = self._dist_flat.index_select(0, base + self._padded(final)).to(torch.int64)
+            reward, self.best_dist = descent_reward(
+                new_dist, self.best_dist, collision, at_goal, s.reward, s.guidance.reward
+            )
         self.pos = final
         self.steps = self.steps + 1
         terminated = at_goal | (collision & s.env.collision_ends_episode)
@@ -436,6 +554,15 @@ class GridNavEnv(EnvBase):
     def robot_cell(self) -> torch.Tensor:
         """(N,) long flat cell of the robot."""
         return self.pos[:, 0] * self.width + self.pos[:, 1]
+
+    def window_guidance_index(self) -> torch.Tensor:
+        """(N, S, S) long index along the guidance P_g of every cell in each robot's field of view
+        (window coordinates, the robot at the centre); -1 off the path, on static cells and outside the
+        map. Cells with an index above :attr:`progress` are the ones shown as ahead."""
+        n, s = self.num_envs, self.fov
+        corner = (self._cell_base(None) + self.pos[:, 0] * self.wp + self.pos[:, 1]).to(torch.int32)
+        g = self._grid_flat.index_select(0, (corner.unsqueeze(1) + self._win).view(-1)).view(n, s, s)
+        return g.to(torch.int64).clamp_min_(-1)
 
     def guidance_path(self, env: int) -> np.ndarray:
         """(L + 1, 2) int array of the guidance of env ``env``'s current world, start to goal."""

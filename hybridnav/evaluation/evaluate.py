@@ -3,9 +3,11 @@
 :func:`evaluate` validates everything first (eval settings, the checkpoint, the env config, the map's
 free area), then runs ``eval.episodes`` episodes and writes, in ``output_dir``:
 
-* ``eval.json``: the metrics of :func:`hybridnav.evaluation.metrics.summarize` plus ``policy``,
-  ``checkpoint`` and the resolved ``config`` the episodes ran under;
-* ``episodes.csv``: one row per episode (:data:`hybridnav.evaluation.metrics.CSV_COLUMNS`);
+* ``eval.json``: the metrics of :func:`hybridnav.evaluation.metrics.summarize` (with the outcome
+  breakdown ``outcomes``) plus ``policy``, ``checkpoint``, ``actions`` (``greedy`` or ``sample`` for
+  a learned policy, null for a classical one) and the resolved ``config`` the episodes ran under;
+* ``episodes.csv``: one row per episode (:data:`hybridnav.evaluation.metrics.CSV_COLUMNS`), its
+  ``outcome`` class among them;
 * ``renders/episode_XXXX.gif`` and ``.png`` for the first ``eval.render`` episodes.
 """
 
@@ -18,7 +20,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
+from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
 from hybridnav.config import WorldSettings, env_settings
@@ -28,21 +32,31 @@ from hybridnav.evaluation.policies import (
     LEARNED,
     AStarFollower,
     AStarReplan,
+    FovReplanPolicy,
     LearnedPolicy,
     Policy,
     RandomPolicy,
+    ReactivePolicy,
 )
 from hybridnav.evaluation.runner import RunResult, run_episodes
-from hybridnav.evaluation.settings import EvalSettings, eval_settings, merge_env_config
+from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
+from hybridnav.models import action_spec, ppo_actor, uses_action_mask
 from hybridnav.rendering import save_episode
-from hybridnav.training.checkpoint import load_checkpoint, load_policy
+from hybridnav.training.checkpoint import load_checkpoint, load_policy, network_from_checkpoint
 
 # Which checkpoint algorithms each learned policy name accepts.
 POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
 
 
-def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolicy, dict[str, Any]]:
-    """Load a checkpoint for ``policy=ppo`` / ``policy=dqn``: (greedy policy, checkpoint dict).
+def load_learned_policy(
+    path: str, name: str, device: str, actions: str = "greedy"
+) -> tuple[LearnedPolicy, dict[str, Any]]:
+    """Load a checkpoint for ``policy=ppo`` / ``policy=dqn``: (policy, checkpoint dict).
+
+    With ``actions="greedy"`` the policy takes the argmax of the network's scores; with ``"sample"``
+    (PPO only) it is the PPO actor run under ``ExplorationType.RANDOM``, drawing each action from the
+    (masked, if the checkpoint was trained with an action mask) categorical over the logits, with
+    torch's global RNG.
 
     Raises:
         FileNotFoundError: the file does not exist (names key ``checkpoint`` and the path).
@@ -56,6 +70,11 @@ def load_learned_policy(path: str, name: str, device: str) -> tuple[LearnedPolic
         if ckpt["algo"] not in POLICY_ALGOS[name]:
             family = next((k for k, v in POLICY_ALGOS.items() if ckpt["algo"] in v), "?")
             raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
+        if actions == "sample":
+            net = network_from_checkpoint(ckpt, path).to(device).eval()
+            masked = uses_action_mask(ckpt["config"].get("env") or {})
+            actor = ppo_actor(net, action_spec(device), masked)
+            return LearnedPolicy(actor, name, ExplorationType.RANDOM), ckpt
         module, _ = load_policy(path, device=device)
     except ValueError as err:  # the loader's messages name the file and what is wrong with it
         raise ValueError(f"config key 'checkpoint': {err}") from err
@@ -68,6 +87,10 @@ def build_policy(name: str, seed: int, device: str) -> Policy:
         return AStarFollower()
     if name == "astar_replan":
         return AStarReplan()
+    if name == "reactive":
+        return ReactivePolicy()
+    if name == "fov_replan":
+        return FovReplanPolicy()
     if name == "random":
         return RandomPolicy(seed, device=device)
     raise ValueError(f"config key 'policy.name': no classical policy named {name!r}")
@@ -100,6 +123,10 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate the configured policy; write ``eval.json``, ``episodes.csv`` and renders.
 
+    Torch's global RNG is seeded with ``eval.seed`` before the policy is loaded and the episodes run
+    (inside ``torch.random.fork_rng``, so the caller's RNG state is left as it was): with
+    ``eval.actions=sample`` the same ``eval.seed`` and ``eval.num_envs`` give the same episodes.
+
     Args:
         cfg: the composed ``conf/eval.yaml`` (DictConfig or plain dict).
         output_dir: where to write (Hydra's run dir from ``eval.py``).
@@ -113,9 +140,26 @@ def evaluate(
     started = time.perf_counter()
     composed = _plain(cfg)
     ev, pol, checkpoint = eval_settings(composed)
+    device = torch.device(ev.device)
+    with torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else []):
+        torch.manual_seed(ev.seed)  # sampled actions (eval.actions=sample) draw from torch's global RNG
+        return _evaluate(composed, ev, pol, checkpoint, output_dir, list(overrides), echo, started)
+
+
+def _evaluate(
+    composed: dict[str, Any],
+    ev: EvalSettings,
+    pol: PolicySettings,
+    checkpoint: str | None,
+    output_dir: str | Path,
+    overrides: list[str],
+    echo: bool,
+    started: float,
+) -> dict[str, Any]:
+    """:func:`evaluate` after the eval settings are validated and torch's RNG is seeded."""
     policy: Policy
     if pol.name in LEARNED:
-        policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device)  # type: ignore[arg-type]
+        policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions)  # type: ignore[arg-type]
         stored = ckpt["config"]
         train_seed = stored.get("seed")
         if train_seed is not None and train_seed == ev.seed:
@@ -123,7 +167,14 @@ def evaluate(
                 f"config key 'eval.seed' ({ev.seed}) equals the training seed of {checkpoint}; "
                 f"evaluate on worlds the model has not trained on"
             )
-        resolved = merge_env_config(composed, stored, list(overrides))
+        resolved = merge_env_config(composed, stored, overrides)
+        trained_mask = (stored.get("env") or {}).get("action_mask", "none")
+        eval_mask = (resolved.get("env") or {}).get("action_mask", "none")
+        if eval_mask != trained_mask:  # the actor reads "action_mask" exactly when it was trained with one
+            raise ValueError(
+                f"config key 'env.action_mask' is {eval_mask!r} but {checkpoint} was trained with "
+                f"env.action_mask={trained_mask!r}; evaluate it with env.action_mask={trained_mask}"
+            )
     else:
         policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
     # What the episodes really run under: one pass over never-seen worlds, seeded eval.seed.
@@ -164,6 +215,7 @@ def evaluate(
     result: dict[str, Any] = {
         "policy": pol.name,
         "checkpoint": checkpoint,
+        "actions": ev.actions if pol.name in LEARNED else None,
         "trained": None
         if ckpt is None
         else {"algo": ckpt["algo"], "frames": ckpt.get("frames"), "seed": ckpt["config"].get("seed")},
@@ -195,11 +247,9 @@ def evaluate(
             if settings.map.kind == "movingai"
             else f"random {settings.map.height}x{settings.map.width}"
         )
-        print(
-            format_table(
-                metrics, title=f"policy={pol.name}  map={where}  env={settings.env.name}  -> {out_dir}"
-            )
-        )
+        name = pol.name if result["actions"] is None else f"{pol.name} ({ev.actions})"
+        title = f"policy={name}  map={where}  env={settings.env.name}  -> {out_dir}"
+        print(format_table(metrics, title=title))
     return result
 
 

@@ -6,6 +6,11 @@ Definitions, over the N evaluated episodes (``docs/evaluation.md`` repeats them)
 * ``collision_rate``: episodes with at least one collision / N (with ``env.collision_ends_episode``
   a collision ends the episode, so success, collision and timeout partition the episodes).
 * ``timeout_rate``: episodes cut by the step limit (truncated) / N.
+* ``outcomes``: for each class of :data:`hybridnav.evaluation.outcomes.OUTCOMES` (success, the kind
+  of the first collision, or the kind of timeout; one class per episode, see that module), its
+  ``count``, ``rate`` = count / N and the rate's ``ci95``. The classes partition the episodes; with
+  ``env.collision_ends_episode`` the collision classes sum to ``collision_rate`` and the timeout
+  classes to ``timeout_rate``. ``outcome_params`` records the constants of the "stuck" test.
 * ``average_reward``: mean undiscounted return per episode.
 * ``moving_cost``: mean over successful episodes of steps / Manhattan(start, goal) (G2RL).
 * ``detour_percentage``: mean over successful episodes of (steps - optimal) / optimal x 100, optimal
@@ -26,6 +31,14 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from hybridnav.evaluation.outcomes import (
+    COLLISION_OUTCOMES,
+    OUTCOMES,
+    STUCK_MAX_CELLS,
+    STUCK_WINDOW,
+    TIMEOUT_OUTCOMES,
+)
+
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
 
@@ -39,10 +52,26 @@ class EpisodeRecord:
     success: bool  #: reached the goal
     collision: bool  #: collided at least once
     timeout: bool  #: cut by the step limit
+    outcome: str  #: why it ended, one of :data:`~hybridnav.evaluation.outcomes.OUTCOMES`
     steps: int  #: robot steps taken
     optimal_length: int  #: moves on the static shortest path (the guidance), L
     manhattan: int  #: |start - goal|_1
     ret: float  #: undiscounted return (column ``return`` in the CSV)
+
+    def __post_init__(self) -> None:
+        o = self.outcome
+        if o not in OUTCOMES:
+            raise ValueError(f"episode {self.episode}: outcome must be one of {OUTCOMES}, got {o!r}")
+        consistent = (
+            (o == "success") == self.success
+            and (o not in COLLISION_OUTCOMES or self.collision)
+            and (o not in TIMEOUT_OUTCOMES or (self.timeout and not self.collision))
+        )
+        if not consistent:
+            raise ValueError(
+                f"episode {self.episode}: outcome {o!r} contradicts success={self.success}, "
+                f"collision={self.collision}, timeout={self.timeout}"
+            )
 
     @property
     def moving_cost(self) -> float:
@@ -66,6 +95,7 @@ CSV_COLUMNS = (
     "return",
     "moving_cost",
     "detour_percentage",
+    "outcome",  # last, so readers of the older columns by position keep working
 )
 
 
@@ -120,6 +150,7 @@ def summarize(records: Sequence[EpisodeRecord], policy_seconds: float = 0.0) -> 
     n_success = len(wins)
     n_collision = sum(r.collision for r in records)
     n_timeout = sum(r.timeout for r in records)
+    n_outcome = {name: sum(r.outcome == name for r in records) for name in OUTCOMES}
     total_steps = sum(r.steps for r in records)
     returns = [r.ret for r in records]
     costs = [r.moving_cost for r in wins]
@@ -143,6 +174,11 @@ def summarize(records: Sequence[EpisodeRecord], policy_seconds: float = 0.0) -> 
         "successes": n_success,
         "collisions": n_collision,
         "timeouts": n_timeout,
+        "outcomes": {
+            name: {"count": k, "rate": k / n, "ci95": list(wilson_interval(k, n))}
+            for name, k in n_outcome.items()
+        },
+        "outcome_params": {"stuck_window": STUCK_WINDOW, "stuck_max_cells": STUCK_MAX_CELLS},
     }
     return out
 
@@ -165,10 +201,18 @@ def write_episodes_csv(records: Sequence[EpisodeRecord], path: str | Path) -> No
 
 
 def read_episodes_csv(path: str | Path) -> list[EpisodeRecord]:
-    """Inverse of :func:`write_episodes_csv`."""
+    """Inverse of :func:`write_episodes_csv`.
+
+    Raises:
+        ValueError: the file lacks some of :data:`CSV_COLUMNS` (e.g. one written before ``outcome``).
+    """
     out = []
     with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
+        reader = csv.DictReader(fh)
+        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{path} is not an episodes.csv of eval.py: missing columns {missing}")
+        for row in reader:
             out.append(
                 EpisodeRecord(
                     episode=int(row["episode"]),
@@ -177,6 +221,7 @@ def read_episodes_csv(path: str | Path) -> list[EpisodeRecord]:
                     success=row["success"] == "1",
                     collision=row["collision"] == "1",
                     timeout=row["timeout"] == "1",
+                    outcome=row["outcome"],
                     steps=int(row["steps"]),
                     optimal_length=int(row["optimal_length"]),
                     manhattan=int(row["manhattan"]),
@@ -198,6 +243,12 @@ def format_table(metrics: dict[str, Any], title: str = "") -> str:
     for key in ("success_rate", "collision_rate", "timeout_rate"):
         lo, hi = metrics[f"{key}_ci95"]
         rows.append((key, _fmt(metrics[key], pct=True), f"[{_fmt(lo, True)}, {_fmt(hi, True)}]"))
+    rows.append(("outcomes", "", ""))
+    for name, o in metrics["outcomes"].items():
+        lo, hi = o["ci95"]
+        rows.append(
+            (f"  {name}", _fmt(o["rate"], pct=True), f"[{_fmt(lo, True)}, {_fmt(hi, True)}]  n={o['count']}")
+        )
     for key in ("average_reward", "moving_cost", "detour_percentage"):
         ci = metrics.get(f"{key}_ci95")
         rows.append((key, _fmt(metrics[key]), "n/a" if ci is None else f"[{_fmt(ci[0])}, {_fmt(ci[1])}]"))

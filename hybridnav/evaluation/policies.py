@@ -10,7 +10,8 @@ moving obstacles' cells); learned ones read only ``"observation"``, as in traini
   step it replans A* from the robot to the goal with the moving obstacles inside the field of view
   treated as blocked, and idles when no path exists.
 * :class:`RandomPolicy` (``policy=random``) draws uniform actions from its own seeded generator.
-* :class:`LearnedPolicy` (``policy=ppo`` / ``policy=dqn``) runs a checkpoint's greedy actor.
+* :class:`LearnedPolicy` (``policy=ppo`` / ``policy=dqn``) runs a checkpoint's actor, greedy or
+  sampled (``eval.actions``).
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
+from hybridnav.experts import fov_replan_actions, reactive_actions
 from hybridnav.planning.astar import astar
 
-CLASSICAL = ("astar", "astar_replan", "random")
+CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
 LEARNED = ("ppo", "dqn")
 POLICIES = CLASSICAL + LEARNED
 
@@ -130,6 +132,29 @@ class AStarReplan(Policy):
         return torch.as_tensor(actions, device=env.device)
 
 
+class ReactivePolicy(Policy):
+    """The reactive rule of :func:`hybridnav.experts.reactive_actions`, batched: it reads only the latest
+    frame of the observation (step onto the adjacent guidance cell ahead unless a moving obstacle is on
+    it or next to it, else idle). Never collides with a visible obstacle; can wait forever."""
+
+    name = "reactive"
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        return reactive_actions(td.get("observation"))
+
+
+class FovReplanPolicy(Policy):
+    """The batched local replanner of :func:`hybridnav.experts.fov_replan_actions`: plans inside the field
+    of view around the visible moving obstacles towards the furthest visible guidance cell, and steps
+    only onto cells no visible obstacle can enter this step. One tensor program for all N envs."""
+
+    name = "fov_replan"
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        view = td.get("observation")[:, -2]
+        return fov_replan_actions(view == 1.0, view == -1.0, env.window_guidance_index(), env.progress)
+
+
 class RandomPolicy(Policy):
     """Uniform random actions from a generator seeded once (reproducible for a seed and batch size)."""
 
@@ -144,15 +169,23 @@ class RandomPolicy(Policy):
 
 
 class LearnedPolicy(Policy):
-    """A trained actor (TensorDictModule reading ``"observation"``, writing ``"action"``), greedy."""
+    """A trained actor (TensorDictModule reading ``"observation"``, writing ``"action"``).
 
-    def __init__(self, module: torch.nn.Module, name: str) -> None:
+    ``exploration`` is the TorchRL exploration type it runs under: ``DETERMINISTIC`` (default) for the
+    greedy argmax, ``RANDOM`` to sample from a stochastic actor's distribution (``eval.actions=sample``;
+    the draws come from torch's global RNG, which :func:`~hybridnav.evaluation.evaluate` seeds).
+    """
+
+    def __init__(
+        self, module: torch.nn.Module, name: str, exploration: ExplorationType = ExplorationType.DETERMINISTIC
+    ) -> None:
         self.module = module
         self.name = name
+        self.exploration = exploration
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            out = self.module(td.select("observation").clone())
+        with torch.no_grad(), set_exploration_type(self.exploration):
+            out = self.module(td.select("observation", "action_mask", strict=False).clone())
         action = out.get("action")
         if action.shape == (env.num_envs, len(MOVES)):  # one-hot actions
             action = action.argmax(-1)

@@ -5,7 +5,10 @@ Usage::
     python -m hybridnav.evaluation.report multirun/eval/2026-01-01/12-00-00 --out comparison
 
 Each argument is an ``eval.json`` file or a folder searched recursively for them (a Hydra multirun
-folder). Writes ``<out>.md`` and ``<out>.png``.
+folder). Writes ``<out>.md`` (the metrics table, then the outcome-breakdown table: the rate of each
+class of :data:`hybridnav.evaluation.outcomes.OUTCOMES` per policy) and ``<out>.png`` (a stacked bar
+of the outcome classes per policy, and the average reward). An ``eval.json`` written before outcomes
+were classified shows ``n/a`` in the breakdown.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from hybridnav.evaluation.outcomes import OUTCOMES  # noqa: E402
+
 RATES = ("success_rate", "collision_rate", "timeout_rate")
 COLUMNS = (
     ("success_rate", "success"),
@@ -32,6 +37,17 @@ COLUMNS = (
     ("ms_per_step", "ms/step"),
     ("episodes", "episodes"),
 )
+# Colours of the outcome classes: green success, reds for collisions, blues and greys for timeouts.
+OUTCOME_COLOURS = {
+    "success": "#2a9d4a",
+    "collision_static": "#7f2704",
+    "collision_moving_entered": "#d62728",
+    "collision_moving_stayed": "#ff7f0e",
+    "collision_moving_swap": "#e377c2",
+    "timeout_lost": "#1f4e79",
+    "timeout_stuck": "#7f7f7f",
+    "timeout_wander": "#9ecae1",
+}
 
 
 def find_results(paths: Sequence[str | Path]) -> list[Path]:
@@ -72,11 +88,13 @@ def load_results(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
 
 
 def label_of(result: dict[str, Any]) -> str:
-    """``policy`` plus, for learned ones, the checkpoint's file name."""
+    """``policy`` plus, for learned ones, the checkpoint's file name (and ``sampled`` for
+    ``eval.actions=sample``)."""
     label = str(result["policy"])
-    if result.get("checkpoint"):
-        label += f" ({Path(result['checkpoint']).stem})"
-    return label
+    extra = [Path(result["checkpoint"]).stem] if result.get("checkpoint") else []
+    if result.get("actions") == "sample":
+        extra.append("sampled")
+    return label + (f" ({', '.join(extra)})" if extra else "")
 
 
 def _cell(key: str, result: dict[str, Any]) -> str:
@@ -112,29 +130,58 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def outcome_table(results: Sequence[dict[str, Any]]) -> str:
+    """One row per evaluation, one column per outcome class: its rate and 95 % Wilson interval."""
+    head = ["policy", "map, env"] + list(OUTCOMES)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        got = r.get("outcomes") or {}
+        cells = [r["label"], _setting(r)]
+        for name in OUTCOMES:
+            o = got.get(name)
+            lo, hi = o["ci95"] if o else (None, None)
+            cells.append("n/a" if o is None else f"{100 * o['rate']:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def bar_chart(results: Sequence[dict[str, Any]], path: str | Path, title: str = "") -> None:
-    """Grouped bars of success / collision / timeout rate (with 95 % CIs) and average reward."""
-    labels = [r["label"] for r in results]
+    """A stacked bar of the outcome classes per evaluation (success at the bottom, with its 95 % CI),
+    and the average reward (with its 95 % CI). Evaluations without a breakdown get no bar."""
+    labels = [r["label"] if r.get("outcomes") else f"{r['label']}\n(no breakdown)" for r in results]
     n = len(results)
     fig, (ax_rate, ax_rew) = plt.subplots(
-        1, 2, figsize=(max(7.0, 1.6 * n + 5.0), 3.8), gridspec_kw={"width_ratios": [2.2, 1]}
+        1, 2, figsize=(max(7.0, 1.6 * n + 5.0), 4.6), gridspec_kw={"width_ratios": [2.2, 1]}
     )
-    width = 0.8 / len(RATES)
-    colours = {"success_rate": "#2a9d4a", "collision_rate": "#d62728", "timeout_rate": "#7f7f7f"}
-    for j, key in enumerate(RATES):
-        xs = [i + (j - 1) * width for i in range(n)]
-        vals = [100 * r[key] for r in results]
-        err = [
-            [max(0.0, 100 * (r[key] - r[f"{key}_ci95"][0])) for r in results],
-            [max(0.0, 100 * (r[f"{key}_ci95"][1] - r[key])) for r in results],
-        ]
-        ax_rate.bar(xs, vals, width, yerr=err, capsize=3, label=key.replace("_rate", ""), color=colours[key])
+    bottom = [0.0] * n
+    for name in OUTCOMES:
+        vals = [100 * ((r.get("outcomes") or {}).get(name) or {"rate": 0.0})["rate"] for r in results]
+        ax_rate.bar(range(n), vals, 0.6, bottom=bottom, label=name, color=OUTCOME_COLOURS[name])
+        bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
+    ok = [i for i, r in enumerate(results) if r.get("outcomes")]
+    if ok:
+        s = [results[i]["outcomes"]["success"] for i in ok]
+        ax_rate.errorbar(
+            ok,
+            [100 * o["rate"] for o in s],
+            yerr=[
+                [max(0.0, 100 * (o["rate"] - o["ci95"][0])) for o in s],
+                [max(0.0, 100 * (o["ci95"][1] - o["rate"])) for o in s],
+            ],
+            fmt="none",
+            ecolor="black",
+            capsize=3,
+            linewidth=0.8,
+        )
     ax_rate.set_xticks(range(n), labels, rotation=15, ha="right")
     ax_rate.set_ylabel("% of episodes")
-    ax_rate.set_ylim(0, 118)
-    ax_rate.set_yticks(range(0, 101, 20))
-    ax_rate.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
-    ax_rate.set_title("outcomes (95% Wilson CI)")
+    ax_rate.set_ylim(0, 100)
+    ax_rate.set_xlim(-0.6, n - 0.4)
+    handles, names = ax_rate.get_legend_handles_labels()  # top of the stack first, as drawn
+    ax_rate.legend(
+        handles[::-1], names[::-1], loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=7, frameon=False
+    )
+    ax_rate.set_title("outcomes (success with 95% Wilson CI)")
     rew = [r["average_reward"] for r in results]
     rew_err = [
         [max(0.0, r["average_reward"] - r["average_reward_ci95"][0]) for r in results],
@@ -157,7 +204,7 @@ def write_report(paths: Sequence[str | Path], out: str | Path, title: str = "") 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     md, png = out.with_suffix(".md"), out.with_suffix(".png")
-    md.write_text(markdown_table(results))
+    md.write_text(markdown_table(results) + "\n" + outcome_table(results))
     bar_chart(results, png, title=title)
     return md, png
 

@@ -15,6 +15,8 @@ from hybridnav.config import build_section, config_node
 from hybridnav.evaluation.policies import LEARNED, POLICIES
 
 ENV_GROUPS = ("map", "env", "guidance", "reward", "fov")
+ACTIONS = ("greedy", "sample")  #: choices of ``eval.actions``
+SAMPLED = ("ppo",)  #: policies with an action distribution to sample from
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,9 @@ class EvalSettings:
     cell_px: int | None = None  #: pixels per cell in pictures; null = fit the map into ~560 px
     progress: bool = True  #: show a tqdm progress bar
     device: str = "cpu"  #: torch device for the env and the policy
+    #: learned policies: ``greedy`` (argmax) or ``sample`` (draw from the actor's distribution,
+    #: torch's RNG seeded from ``seed``); classical policies take ``greedy`` only
+    actions: str = "greedy"
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,18 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
         raise ValueError(f"config key 'eval.device' must be a device string, got {ev.device!r}")
     if pol.name not in POLICIES:
         raise ValueError(f"config key 'policy.name' must be one of {POLICIES}, got {pol.name!r}")
+    if ev.actions not in ACTIONS:
+        raise ValueError(f"config key 'eval.actions' must be one of {ACTIONS}, got {ev.actions!r}")
+    if ev.actions == "sample" and pol.name not in SAMPLED:
+        why = (
+            "a classical policy has no action distribution"
+            if pol.name not in LEARNED
+            else "a DQN policy is greedy in its Q-values and has no action distribution"
+        )
+        raise ValueError(
+            f"config key 'eval.actions' is 'sample' but policy={pol.name}: {why}; "
+            f"use eval.actions=greedy (sampling needs policy={'/'.join(SAMPLED)})"
+        )
     checkpoint = cfg.get("checkpoint") if cfg is not None else None
     if checkpoint is not None and not isinstance(checkpoint, str):
         raise ValueError(f"config key 'checkpoint' must be a file path, got {checkpoint!r}")

@@ -9,11 +9,14 @@ import torch
 from torch import nn
 from torchrl.data import Categorical
 
+from hybridnav.models.cnn import CNN
 from hybridnav.models.mlp import MLP
-from hybridnav.models.policies import greedy_policy, ppo_actor, ppo_critic, q_actor
+from hybridnav.models.policies import MASK_KEY, greedy_policy, ppo_actor, ppo_critic, q_actor
 
 NUM_ACTIONS = 5
-MODELS: dict[str, type[nn.Module]] = {"mlp": MLP}
+MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN}
+#: the ``model`` config keys each network is built from (besides ``name``)
+MODEL_KEYS: dict[str, tuple[str, ...]] = {"mlp": ("hidden",), "cnn": ("channels", "hidden")}
 
 
 def action_spec(device: torch.device | str = "cpu") -> Categorical:
@@ -21,11 +24,23 @@ def action_spec(device: torch.device | str = "cpu") -> Categorical:
     return Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64, device=device)
 
 
+def uses_action_mask(env: Any) -> bool:
+    """Whether the env settings put an ``"action_mask"`` in the env's outputs, so the actors must read it.
+
+    Args:
+        env: the ``env`` settings (:class:`~hybridnav.config.EnvSettings`) or a stored config's ``env``
+            node (a mapping; a checkpoint from before ``env.action_mask`` existed means ``none``).
+    """
+    mode = env.get("action_mask", "none") if isinstance(env, dict) else env.action_mask
+    return mode not in (None, "none")
+
+
 def build_network(model: Any, obs_shape: Sequence[int], out_features: int) -> nn.Module:
     """The network named by ``model.name`` (``model`` group settings, a dataclass or a mapping).
 
     Args:
-        model: has ``name`` and ``hidden`` (``ModelSettings`` or the stored config dict).
+        model: has ``name`` and the keys of ``MODEL_KEYS[name]`` (``ModelSettings`` or the stored
+            config dict).
         obs_shape: one observation, e.g. ``(6, 15, 15)``.
         out_features: 5 for logits / Q-values, 1 for a value.
     """
@@ -33,17 +48,25 @@ def build_network(model: Any, obs_shape: Sequence[int], out_features: int) -> nn
     name = get("name")
     if name not in MODELS:
         raise ValueError(f"config key 'model.name' must be one of {sorted(MODELS)}, got {name!r}")
-    return MODELS[name](obs_shape, out_features, hidden=int(get("hidden")))
+    kwargs = {key: get(key) for key in MODEL_KEYS[name]}
+    missing = [key for key, value in kwargs.items() if value is None]
+    if missing:
+        raise ValueError(f"config key 'model.{missing[0]}' is needed for model.name={name!r}")
+    return MODELS[name](obs_shape, out_features, **kwargs)
 
 
 __all__ = [
+    "MASK_KEY",
+    "CNN",
     "MLP",
     "action_spec",
     "MODELS",
+    "MODEL_KEYS",
     "NUM_ACTIONS",
     "build_network",
     "greedy_policy",
     "ppo_actor",
     "ppo_critic",
     "q_actor",
+    "uses_action_mask",
 ]

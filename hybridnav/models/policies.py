@@ -1,7 +1,10 @@
 """TorchRL modules around the networks: the PPO actor and critic, the DQN Q-actor, greedy policies.
 
 Every module reads ``"observation"`` (B, 2*N_t, S, S) float from a tensordict; actions are ``int64``
-ids of shape (B,) as the env's ``Categorical(5)`` action spec expects.
+ids of shape (B,) as the env's ``Categorical(5)`` action spec expects. With ``action_mask=True`` (the
+env runs with ``env.action_mask`` other than ``none``) they also read ``"action_mask"`` (B, 5) bool and
+never choose a masked action: the PPO actor samples from a ``MaskedCategorical``, the Q-actor and the
+greedy policies take the argmax over the allowed actions only (TorchRL's ``action_mask_key`` idiom).
 """
 
 from __future__ import annotations
@@ -11,31 +14,47 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.distributions import Categorical
 from torchrl.data import TensorSpec
-from torchrl.modules import ProbabilisticActor, QValueActor, ValueOperator
+from torchrl.modules import MaskedCategorical, ProbabilisticActor, QValueActor, ValueOperator
 
 OBS_KEY = "observation"
+MASK_KEY = "action_mask"
 
 
 class Argmax(nn.Module):
-    """Wraps a network producing scores (B, A) and returns the best action ids (B,) int64."""
+    """Wraps a network producing scores (B, A) and returns the best action ids (B,) int64.
+
+    With a ``mask`` (B, A) bool only the allowed (True) actions compete.
+    """
 
     def __init__(self, net: nn.Module):
         super().__init__()
         self.net = net
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs).argmax(-1)
+    def forward(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        scores = self.net(obs)  # (B, A)
+        if mask is not None:
+            scores = scores.masked_fill(~mask, float("-inf"))
+        return scores.argmax(-1)
 
 
-def ppo_actor(net: nn.Module, action_spec: TensorSpec) -> ProbabilisticActor:
-    """Stochastic PPO actor: ``net`` gives logits (B, 5), a categorical samples ``"action"`` (B,)."""
+def ppo_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False) -> ProbabilisticActor:
+    """Stochastic PPO actor: ``net`` gives logits (B, 5), a categorical samples ``"action"`` (B,).
+
+    With ``action_mask`` the distribution is ``MaskedCategorical(logits, mask=td["action_mask"])``:
+    masked actions have probability 0 (log-prob -inf) and are never sampled.
+    """
     logits = TensorDictModule(net, in_keys=[OBS_KEY], out_keys=["logits"])
+    if action_mask:
+        in_keys: list[str] | dict[str, str] = {"logits": "logits", "mask": MASK_KEY}
+        distribution: type = MaskedCategorical
+    else:
+        in_keys, distribution = ["logits"], Categorical
     return ProbabilisticActor(
         module=logits,
-        in_keys=["logits"],
+        in_keys=in_keys,
         out_keys=["action"],
         spec=action_spec,
-        distribution_class=Categorical,
+        distribution_class=distribution,
         return_log_prob=True,
     )
 
@@ -45,11 +64,24 @@ def ppo_critic(net: nn.Module) -> ValueOperator:
     return ValueOperator(net, in_keys=[OBS_KEY])
 
 
-def q_actor(net: nn.Module, action_spec: TensorSpec) -> QValueActor:
-    """Greedy Q actor for DQN: writes ``"action_value"`` (B, 5), ``"chosen_action_value"``, ``"action"``."""
-    return QValueActor(net, in_keys=[OBS_KEY], spec=action_spec, action_space="categorical")
+def q_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False) -> QValueActor:
+    """Greedy Q actor for DQN: writes ``"action_value"`` (B, 5), ``"chosen_action_value"``, ``"action"``.
+
+    With ``action_mask`` the Q-values of masked actions are replaced by the dtype's lowest value before
+    the argmax (``action_mask_key="action_mask"``), so the greedy action and the max over next actions
+    in the TD target range over allowed actions only.
+    """
+    return QValueActor(
+        net,
+        in_keys=[OBS_KEY],
+        spec=action_spec,
+        action_space="categorical",
+        action_mask_key=MASK_KEY if action_mask else None,
+    )
 
 
-def greedy_policy(net: nn.Module) -> TensorDictModule:
-    """Deterministic policy: ``"action"`` = argmax of ``net`` (logits for PPO, Q-values for DQN)."""
-    return TensorDictModule(Argmax(net), in_keys=[OBS_KEY], out_keys=["action"])
+def greedy_policy(net: nn.Module, action_mask: bool = False) -> TensorDictModule:
+    """Deterministic policy: ``"action"`` = argmax of ``net`` (logits for PPO, Q-values for DQN), over
+    the actions ``"action_mask"`` allows when ``action_mask``."""
+    in_keys = [OBS_KEY, MASK_KEY] if action_mask else [OBS_KEY]
+    return TensorDictModule(Argmax(net), in_keys=in_keys, out_keys=["action"])

@@ -255,3 +255,32 @@ def shortest_paths(
     """
     paths, dist = shortest_paths_packed(PackedGrids.from_free(free), start, goal)
     return paths, torch.where(dist >= 0, dist + 1, torch.zeros_like(dist))
+
+
+def distance_field(grids: PackedGrids, source: torch.Tensor) -> torch.Tensor:
+    """(M, H, W) BFS distance of every cell from ``source`` (M,), -1 where not reachable.
+
+    One full BFS, as :func:`reachable` runs. The waves hold disjoint bits, so bit ``k`` of every
+    cell's distance is one packed plane, the OR of the waves ``d`` with bit ``k`` set; the planes are
+    unpacked a byte at a time through a (256, 8) table. int16 when every distance fits, else int32.
+    """
+    waves, reached = _bfs(grids, source)
+    d_total, m, hp, wd = waves.shape
+    nbits = max(1, (d_total - 1).bit_length())
+    planes = torch.zeros(nbits + 1, m, hp, wd, dtype=torch.int64, device=source.device)
+    for d in range(1, d_total):
+        for k in range(nbits):
+            if d >> k & 1:
+                planes[k] |= waves[d]
+    planes[nbits] = ~reached  # one more plane: the cells never reached
+    dtype = torch.int16 if d_total < 2**15 else torch.int32
+    dev = source.device
+    table = ((torch.arange(256, device=dev).unsqueeze(1) >> torch.arange(8, device=dev)) & 1).to(dtype)
+    byte = planes.view(torch.uint8).view(nbits + 1, -1).to(torch.int64)  # (K + 1, M * Hp * Wd * 8)
+    dist = table.index_select(0, byte[0])  # (M * Hp * Wd * 8, 8): bit 0 of each cell's distance
+    for k in range(1, nbits):
+        dist += (table << k).index_select(0, byte[k])
+    dist.masked_fill_(table.index_select(0, byte[nbits]).bool(), -1)
+    # bit 63 of each word is unused: cells are the first 63 bits of each 64
+    dist = dist.view(m, hp, wd, 64)[..., :BITS].reshape(m, hp, wd * BITS)[:, 1:-1, 1 : grids.width + 1]
+    return dist.contiguous()

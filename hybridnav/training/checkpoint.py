@@ -26,7 +26,7 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy
+from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 
 FORMAT_VERSION = 1
 ALGOS = ("ppo", "ppo_paper", "dqn")
@@ -99,8 +99,11 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[T
     """A greedy policy and the stored config from a checkpoint file.
 
     The policy reads ``"observation"`` (N, 2*N_t, S, S) and writes ``"action"`` (N,) int64: the argmax
-    of the logits (PPO) or of the Q-values (DQN). It is in eval mode, on ``device``.
+    of the logits (PPO) or of the Q-values (DQN). A checkpoint trained with ``env.action_mask`` other
+    than ``none`` gives the masked argmax, which also reads ``"action_mask"`` (N, 5) bool (the env must
+    run with the same ``env.action_mask``). It is in eval mode, on ``device``.
     """
     payload = load_checkpoint(path)
     net = network_from_checkpoint(payload, path).to(device).eval()
-    return greedy_policy(net), payload["config"]
+    masked = uses_action_mask(payload["config"].get("env") or {})
+    return greedy_policy(net, masked), payload["config"]

@@ -15,12 +15,13 @@ from typing import Any
 import torch
 
 from hybridnav.config import WorldSettings, build_section, config_node, env_settings
+from hybridnav.training.imitation import EXPERTS, ImitationSettings
 
 PPO_NAMES = ("ppo", "ppo_paper")
 DQN_NAMES = ("dqn",)
 ALGO_NAMES = PPO_NAMES + DQN_NAMES
 OPTIMIZERS = ("adam", "rmsprop")
-MODEL_NAMES = ("mlp",)
+MODEL_NAMES = ("mlp", "cnn")
 LOGGER_NAMES = ("tensorboard",)
 COLLECTORS = ("single", "multi")
 PROGRESS = ("auto", "bar", "lines")
@@ -46,6 +47,7 @@ class TrainSettings:
     log_every: int = 100_000  #: frames between console log lines when no progress bar is shown
     progress: str = "auto"  #: ``auto`` (bar on a TTY, else log lines), ``bar`` or ``lines``
     resume: str | None = None  #: checkpoint to continue from (same experiment config required)
+    imitation: str | None = None  #: expert for an imitation warm start before PPO (None: from scratch)
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,8 @@ class PPOSettings:
     normalize_advantage: bool = True  #: standardise advantages per minibatch
     max_grad_norm: float | None = 0.5  #: gradient clipping (None: off)
     reward_scale: float = 0.01  #: rewards are multiplied by this for the loss only (logs stay raw)
+    anneal_lr: bool = False  #: learning rate falls linearly from ``lr`` to 0 over the frame budget
+    ortho_init: bool = False  #: orthogonal init (gain sqrt 2; output layers 0.01 actor, 1 critic)
 
 
 @dataclass(frozen=True)
@@ -96,8 +100,12 @@ class DQNSettings:
 class ModelSettings:
     """``model`` group."""
 
-    name: str = "mlp"  #: ``mlp``: the paper's flatten -> Linear(hidden) -> ReLU -> Linear
+    #: ``mlp``: the paper's flatten -> Linear(hidden) -> ReLU -> Linear; ``cnn``: 3x3 convolutions first
+    #: (:class:`hybridnav.models.CNN`)
+    name: str = "mlp"
     hidden: int = 128  #: hidden width (the paper: 128)
+    #: ``cnn`` only (null for ``mlp``): output channels of each 3x3 conv, the second one with stride 2
+    channels: list[int] | None = None
 
 
 @dataclass(frozen=True)
@@ -117,6 +125,7 @@ class RunSettings:
     algo: PPOSettings | DQNSettings
     model: ModelSettings
     logger: LoggerSettings
+    imitation: ImitationSettings = ImitationSettings()
 
     @property
     def seed(self) -> int:
@@ -196,6 +205,8 @@ def _check_train(t: TrainSettings) -> None:
             f"config key 'train.total_frames' ({t.total_frames}) is below one batch "
             f"(train.frames_per_batch = {t.frames_per_batch}); raise it or shrink the batch"
         )
+    if t.imitation is not None:
+        _choice("train.imitation", t.imitation, EXPERTS)
     if t.resume is not None and not isinstance(t.resume, str):
         raise ValueError(f"config key 'train.resume' must be a checkpoint path or null, got {t.resume!r}")
 
@@ -212,6 +223,8 @@ def _check_ppo(a: PPOSettings, t: TrainSettings) -> None:
     _float("algo.entropy_coef", a.entropy_coef, 0.0)
     _float("algo.critic_coef", a.critic_coef, 0.0)
     _bool("algo.normalize_advantage", a.normalize_advantage)
+    _bool("algo.anneal_lr", a.anneal_lr)
+    _bool("algo.ortho_init", a.ortho_init)
     _float("algo.max_grad_norm", a.max_grad_norm, 0.0, strict_low=True, allow_none=True)
     _float("algo.reward_scale", a.reward_scale, 0.0, strict_low=True)
     if t.frames_per_batch % a.minibatch_size:
@@ -241,6 +254,18 @@ def _check_dqn(a: DQNSettings) -> None:
     _float("algo.reward_scale", a.reward_scale, 0.0, strict_low=True)
 
 
+def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: Any) -> None:
+    for key in ("rounds", "frames_per_round", "epochs", "minibatch_size", "num_envs"):
+        _int(f"imitation.{key}", getattr(im, key), 1)
+    _int("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
+    _float("imitation.lr", im.lr, 0.0, strict_low=True)
+    if t.imitation is not None and algo.name not in PPO_NAMES:
+        raise ValueError(
+            f"config key 'train.imitation' ({t.imitation!r}) warm-starts a PPO actor, "
+            f"but algo.name is {algo.name!r}"
+        )
+
+
 def run_settings(cfg: Any) -> RunSettings:
     """Validate the composed root config (env and training parts) and return typed settings.
 
@@ -265,8 +290,21 @@ def run_settings(cfg: Any) -> RunSettings:
     model = build_section(ModelSettings, "model", config_node(cfg, "model"))
     _choice("model.name", model.name, MODEL_NAMES)
     _int("model.hidden", model.hidden, 1)
+    if model.name == "cnn":
+        if not isinstance(model.channels, list) or not model.channels:
+            raise ValueError(
+                f"config key 'model.channels' must be a non-empty list for model=cnn, got {model.channels!r}"
+            )
+        for i, c in enumerate(model.channels):
+            _int(f"model.channels[{i}]", c, 1)
+    elif model.channels is not None:
+        raise ValueError(
+            f"config key 'model.channels' is only for model=cnn, got {model.channels!r} for {model.name}"
+        )
 
     logger = build_section(LoggerSettings, "logger", config_node(cfg, "logger"))
     _choice("logger.name", logger.name, LOGGER_NAMES)
     _int("logger.flush_secs", logger.flush_secs, 1)
-    return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger)
+    imitation = build_section(ImitationSettings, "imitation", config_node(cfg, "imitation"))
+    _check_imitation(imitation, train, algo)
+    return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger, imitation=imitation)

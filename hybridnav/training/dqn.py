@@ -13,17 +13,23 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, q_actor
+from hybridnav.models import MASK_KEY, NUM_ACTIONS, build_network, greedy_policy, q_actor
 from hybridnav.training.config import DQNSettings, ModelSettings
 from hybridnav.training.optim import check_finite, guarded_step, make_optimizer
 
 # Only what the TD target needs is stored (two observations per transition dominate the memory).
 KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
         ("next", "terminated"))  # fmt: skip
+# With a masked env the masks too: the TD target's max (or double-DQN argmax) is over allowed actions.
+MASK_KEYS = ("action_mask", ("next", "action_mask"))
 
 
 class DQN:
-    """Double DQN on the paper's MLP, epsilon-greedy exploration annealed linearly per frame."""
+    """Double DQN on the paper's MLP, epsilon-greedy exploration annealed linearly per frame.
+
+    With ``action_mask`` (the env outputs ``"action_mask"``) the greedy action, the exploration draws
+    (uniform over the allowed actions) and the next-state max of the TD target skip masked actions.
+    """
 
     def __init__(
         self,
@@ -33,17 +39,21 @@ class DQN:
         action_spec: TensorSpec,
         frames_per_batch: int,
         device: torch.device,
+        action_mask: bool = False,
     ):
         self.settings = s = settings
         self.name = s.name
         self.device = device
+        self.action_mask = action_mask
+        self.keys = KEYS + MASK_KEYS if action_mask else KEYS
         self.q_net = build_network(model, obs_shape, NUM_ACTIONS).to(device)
-        self.actor = q_actor(self.q_net, action_spec)
+        self.actor = q_actor(self.q_net, action_spec, action_mask)
         self.egreedy = EGreedyModule(
             action_spec,
             eps_init=s.eps_start,
             eps_end=s.eps_end,
             annealing_num_steps=s.eps_frames,
+            action_mask_key=MASK_KEY if action_mask else None,
             device=device,
         )
         self.policy = TensorDictSequential(self.actor, self.egreedy)  # the collector's policy
@@ -71,12 +81,15 @@ class DQN:
         self.frames_seen = 0
 
     def greedy(self):
-        """Argmax-of-Q policy sharing the online network's weights."""
-        return greedy_policy(self.q_net)
+        """Argmax-of-Q policy sharing the online network's weights (over allowed actions when masked)."""
+        return greedy_policy(self.q_net, self.action_mask)
 
     def on_batch(self, frames: int) -> None:
         """Anneal epsilon by the ``frames`` just collected."""
         self.egreedy.step(frames)
+
+    def set_progress(self, fraction: float) -> None:
+        """``fraction`` of the frame budget done (DQN anneals epsilon by frames in :meth:`on_batch`)."""
 
     @property
     def epsilon(self) -> float:
@@ -86,7 +99,7 @@ class DQN:
         """Store ``batch`` (N, T) in the replay buffer; after ``learning_starts`` frames run
         ``updates_per_batch`` gradient steps. Returns mean loss and diagnostics."""
         s = self.settings
-        flat = batch.select(*KEYS).copy().reshape(-1)  # shallow: the caller's batch is left as it was
+        flat = batch.select(*self.keys).copy().reshape(-1)  # shallow: the caller's batch is left as it was
         flat.set(("next", "reward"), flat.get(("next", "reward")) * s.reward_scale)
         self.buffer.extend(flat)
         self.frames_seen += flat.numel()

@@ -22,7 +22,10 @@ LOSS_TERMS = {
     "loss_entropy": "loss/entropy",
 }
 # What ClipPPOLoss reads from a minibatch; the rest of the batch (next observations, ...) is not copied.
-LOSS_KEYS = ("observation", "action", "action_log_prob", "advantage", "value_target", "state_value")
+# "action_mask" is there only with a masked env (the MaskedCategorical of the actor needs it).
+LOSS_KEYS = (
+    "observation", "action", "action_log_prob", "advantage", "value_target", "state_value", "action_mask",
+)  # fmt: skip
 DIAGNOSTICS = {
     "entropy": "train/entropy",
     "clip_fraction": "train/clip_fraction",
@@ -30,12 +33,23 @@ DIAGNOSTICS = {
 }
 
 
+def orthogonal_init(net: torch.nn.Module, last_gain: float) -> None:
+    """Orthogonal weights (gain sqrt(2) for hidden layers, ``last_gain`` for the output layer) and zero
+    biases for every Linear / Conv2d of ``net``, the usual PPO initialisation (Engstrom et al., 2020)."""
+    layers = [m for m in net.modules() if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d))]
+    for i, layer in enumerate(layers):
+        torch.nn.init.orthogonal_(layer.weight, gain=last_gain if i == len(layers) - 1 else 2**0.5)
+        if layer.bias is not None:
+            torch.nn.init.zeros_(layer.bias)
+
+
 class PPO:
     """Clipped PPO on the paper's MLP actor and critic.
 
     One :meth:`update` takes a collected batch (N envs, T steps), computes GAE advantages once, then
     runs ``epochs`` passes of ``frames_per_batch / minibatch_size`` minibatches drawn without
-    replacement.
+    replacement. With ``action_mask`` (the env outputs ``"action_mask"``) the actor samples from a
+    ``MaskedCategorical`` and the loss recomputes log-probs and entropy over the allowed actions.
     """
 
     def __init__(
@@ -46,13 +60,18 @@ class PPO:
         action_spec: TensorSpec,
         frames_per_batch: int,
         device: torch.device,
+        action_mask: bool = False,
     ):
         self.settings = s = settings
         self.name = s.name
         self.device = device
+        self.action_mask = action_mask
         self.actor_net = build_network(model, obs_shape, NUM_ACTIONS).to(device)
         self.critic_net = build_network(model, obs_shape, 1).to(device)
-        self.policy = ppo_actor(self.actor_net, action_spec)  # the collector's (sampling) policy
+        if s.ortho_init:
+            orthogonal_init(self.actor_net, last_gain=0.01)
+            orthogonal_init(self.critic_net, last_gain=1.0)
+        self.policy = ppo_actor(self.actor_net, action_spec, action_mask)  # the collector's (sampling) policy
         self.critic = ppo_critic(self.critic_net)
         self.advantage = GAE(gamma=s.gamma, lmbda=s.gae_lambda, value_network=self.critic, average_gae=False)
         self.loss = ClipPPOLoss(
@@ -75,11 +94,14 @@ class PPO:
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
 
     def greedy(self):
-        """Argmax-of-logits policy sharing the actor's weights."""
-        return greedy_policy(self.actor_net)
+        """Argmax-of-logits policy sharing the actor's weights (over allowed actions when masked)."""
+        return greedy_policy(self.actor_net, self.action_mask)
 
-    def update(self, batch: TensorDictBase) -> dict[str, float]:
-        """One PPO update on ``batch`` (N, T); returns mean loss terms and diagnostics."""
+    def update(self, batch: TensorDictBase, train_actor: bool = True) -> dict[str, float]:
+        """One PPO update on ``batch`` (N, T); returns mean loss terms and diagnostics.
+
+        With ``train_actor=False`` only the critic's loss is optimised (the actor is left as it is), as
+        after an imitation warm start."""
         s = self.settings
         batch = batch.exclude("logits").copy()  # shallow: the caller's batch is left as it was
         batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
@@ -94,7 +116,8 @@ class PPO:
                 mb = self.buffer.sample()
                 out = self.loss(mb)
                 terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
-                guarded_step(self.optimizer, terms, self.params, s.max_grad_norm)
+                step_terms = terms if train_actor else {"loss_critic": terms["loss_critic"]}
+                guarded_step(self.optimizer, step_terms, self.params, s.max_grad_norm)
                 for k in (*LOSS_TERMS, *DIAGNOSTICS):
                     if k in out.keys():
                         v = out[k].detach().float().mean()
@@ -108,7 +131,16 @@ class PPO:
         return logs
 
     def on_batch(self, frames: int) -> None:
-        """Called after every collected batch (nothing to anneal for PPO)."""
+        """Called after every collected batch (PPO anneals by :meth:`set_progress` instead)."""
+
+    def set_progress(self, fraction: float) -> None:
+        """``fraction`` of the frame budget done: with ``algo.anneal_lr`` the learning rate falls
+        linearly from ``algo.lr`` to 0 over the run (set before each update, so a resumed run continues
+        the same schedule)."""
+        if self.settings.anneal_lr:
+            lr = self.settings.lr * max(0.0, 1.0 - fraction)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -23,6 +23,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from hybridnav.config import WorldSettings
 from hybridnav.env import GridNavEnv
 from hybridnav.models import action_spec
+from hybridnav.training import imitation
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
 from hybridnav.training.config import RunSettings, run_settings
@@ -205,10 +206,21 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
             },
         }
 
-    # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
-    collector = _make_collector(settings, algo.policy, env_seed, device)
     monitor = Monitor(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
     monitor.log_config(config, ("eval/success_rate", "train/success_rate"))
+    warmup_batches = 0
+    if t.imitation is not None and resume is None:
+        # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
+        tick = time.perf_counter()
+        imitation.warm_start(
+            algo.actor_net, t.imitation, settings.imitation, settings.world, settings.seed, device,
+            log_fn=lambda values, r: monitor.scalars(values, r),
+        )  # fmt: skip
+        monitor.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
+        warmup_batches = settings.imitation.critic_warmup_batches
+
+    # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
+    collector = _make_collector(settings, algo.policy, env_seed, device)
     tracker = EpisodeTracker()
     last_path = ckpt_dir / "last.pt"
     next_eval = frames + t.eval_every if t.eval_every else None
@@ -241,6 +253,8 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
                 "training %s for %d frames (%d batches of %d) on %s, run dir %s",
                 settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
             )  # fmt: skip
+            if warmup_batches or (t.imitation is not None and resume is None):
+                evaluate()  # the warm-started policy, at frame 0
             tick = time.perf_counter()
             iterator = iter(collector)
             while frames < total_frames:
@@ -249,8 +263,12 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
                 n = batch.numel()
                 logs = tracker.update(batch)
                 algo.on_batch(n)
+                algo.set_progress(frames / total_frames)
                 try:
-                    logs.update(algo.update(batch))
+                    if batches < warmup_batches:  # after a warm start the critic catches up first
+                        logs.update(algo.update(batch, train_actor=False))
+                    else:
+                        logs.update(algo.update(batch))
                 except DivergedError as err:
                     kept = f"last good checkpoint: {last_path}" if last_path.exists() else "no checkpoint yet"
                     raise DivergedError(f"training diverged at frame {frames}: {err}; {kept}") from err

@@ -1,0 +1,139 @@
+"""Batched local experts: hand-written rules that act for all N envs at once with tensor ops.
+
+They serve twice: as classical policies in the comparison table (``policy=reactive``,
+``policy=fov_replan``) and as teachers for imitation (``train.imitation=reactive`` / ``fov_replan``),
+where they label millions of states in minutes. Both read only what is inside the robot's S x S field
+of view, in window coordinates centred on the robot (row/col ``S // 2``). Torch only, no TorchRL.
+
+* :func:`reactive_actions` reads nothing but the latest frame of the paper's observation: step onto
+  the adjacent guidance cell ahead unless a moving obstacle stands on it or next to it, else idle.
+* :func:`fov_replan_actions` is a batched local replanner: it heads for the visible guidance cell
+  furthest along the path (or the goal), by a breadth-first search inside the window that avoids the
+  visible moving obstacles and the cells next to them (falling back to avoiding only their cells),
+  and it only ever steps onto a *safe* cell (free, no obstacle on it or next to it); when no safe
+  step gets it closer it idles. It needs the guidance index of every window cell, which the
+  observation shows only as ahead / reached (the env's state view supplies it).
+
+Safety: obstacles move at most one cell per step and never enter the robot's cell, so a step onto a
+safe cell, or idling, can never collide with an obstacle the robot sees (and an obstacle it does not
+see is more than one cell away from every neighbour of the robot when ``S >= 5``).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+# Action ids and their (d_row, d_col), as in the env.
+MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+IDLE = 4
+UNREACHABLE = 10_000  # distance of cells a search does not reach
+
+
+def _shift(x: torch.Tensor, dr: int, dc: int, fill: float | bool) -> torch.Tensor:
+    """``out[..., r, c] = x[..., r + dr, c + dc]`` for (N, S, S) ``x``; cells past the edge get ``fill``."""
+    out = torch.full_like(x, fill)
+    s = x.shape[-1]
+    rs, re = max(0, -dr), s - max(0, dr)
+    cs, ce = max(0, -dc), s - max(0, dc)
+    out[..., rs:re, cs:ce] = x[..., rs + dr : re + dr, cs + dc : ce + dc]
+    return out
+
+
+def dilate4(mask: torch.Tensor) -> torch.Tensor:
+    """(N, S, S) bool: ``mask`` or a 4-neighbour of it."""
+    out = mask.clone()
+    for dr, dc in MOVES[:4]:
+        out |= _shift(mask, dr, dc, False)
+    return out
+
+
+def progress_field(
+    passable: torch.Tensor, value: torch.Tensor, iterations: int | None = None
+) -> torch.Tensor:
+    """(N, S, S) long ``V(c) = max_t value(t) - dist(c, t)`` over cells ``t`` with ``value >= 0``, where
+    ``dist`` is the 4-connected distance inside the window over ``passable`` cells (both (N, S, S));
+    cells that reach no such ``t`` get ``-UNREACHABLE``.
+
+    With ``value`` the guidance index of the cells ahead, ``V`` is the best guidance index a robot on
+    ``c`` can reach, less the steps it takes: it grows by one per step along the guidance and more
+    along a shortcut. Runs at most ``S * S // 2`` relaxation sweeps (any path inside the window) and
+    stops once nothing changes.
+    """
+    s = passable.shape[-1]
+    iterations = s * s // 2 if iterations is None else iterations
+    floor = float(-UNREACHABLE)
+    blocked = ~passable
+    field = torch.where((value >= 0) & passable, value, -UNREACHABLE).to(torch.float32)
+    for _ in range(iterations):
+        p = F.pad(field, (1, 1, 1, 1), value=floor)  # (N, S + 2, S + 2)
+        nbr = torch.maximum(
+            torch.maximum(p[:, :-2, 1:-1], p[:, 2:, 1:-1]), torch.maximum(p[:, 1:-1, :-2], p[:, 1:-1, 2:])
+        )
+        best = torch.where(blocked, floor, torch.maximum(nbr.sub_(1), field))
+        if torch.equal(best, field):
+            break
+        field = best
+    field = field.clamp_min_(floor)
+    return field.to(torch.int64)
+
+
+def _neighbour_values(x: torch.Tensor) -> torch.Tensor:
+    """(N, 5) values of (N, S, S) ``x`` at the centre's neighbours in action order (idle: the centre)."""
+    h = x.shape[-1] // 2
+    return torch.stack([x[:, h + dr, h + dc] for dr, dc in MOVES], 1)
+
+
+def safe_cells(static: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
+    """(N, S, S) bool cells the robot may step onto this step: free of static obstacles and neither
+    occupied by a visible moving obstacle nor next to one."""
+    return ~static & ~dilate4(moving)
+
+
+def reactive_actions(observation: torch.Tensor) -> torch.Tensor:
+    """The reactive rule on the latest frame of observations (N, 2 * N_t, S, S): (N,) long actions.
+
+    Step onto an adjacent guidance cell ahead (value 1) or the goal (2), in action order, when it is
+    safe (:func:`safe_cells`); otherwise idle.
+    """
+    view, guide = observation[:, -2], observation[:, -1]
+    static, moving = view == 1.0, view == -1.0
+    ahead = (guide == 1.0) | (guide == 2.0)
+    ok = _neighbour_values(ahead & safe_cells(static, moving))  # (N, 5)
+    ok[:, IDLE] = False
+    goal = _neighbour_values(guide == 2.0) & ok
+    choice = torch.where(goal.any(1), goal.to(torch.int8).argmax(1), ok.to(torch.int8).argmax(1))
+    return torch.where(ok.any(1), choice, torch.full_like(choice, IDLE))
+
+
+def fov_replan_actions(
+    static: torch.Tensor, moving: torch.Tensor, guide_index: torch.Tensor, progress: torch.Tensor
+) -> torch.Tensor:
+    """The batched local replanner: (N,) long actions.
+
+    The plan avoids the cells of visible moving obstacles (:func:`progress_field` over the free cells
+    with the guidance indices ahead as values, the goal included); the first step must be safe
+    (:func:`safe_cells`). The robot takes the safe step with the highest progress value when it beats
+    staying, else idles. With no guidance cell ahead in view (lost) it heads for the furthest visible
+    guidance cell of any kind.
+
+    Args:
+        static: (N, S, S) bool static obstacles or outside the map, in window coordinates.
+        moving: (N, S, S) bool cells of visible moving obstacles.
+        guide_index: (N, S, S) long index of each window cell along the guidance (-1 off it).
+        progress: (N,) long highest guidance index reached.
+    """
+    n, s = static.shape[0], static.shape[-1]
+    h = s // 2
+    ahead = guide_index > progress.view(n, 1, 1)
+    lost = ~ahead.view(n, -1).any(1).view(n, 1, 1)
+    value = torch.where(ahead | lost, guide_index, -1)
+    passable = ~static & ~moving
+    passable[:, h, h] = True  # the robot's own cell
+    field = progress_field(passable, value)
+    cand = _neighbour_values(field)  # (N, 5), idle: the centre
+    ok = _neighbour_values(safe_cells(static, moving))
+    cand[:, :4] = torch.where(ok[:, :4], cand[:, :4], -UNREACHABLE - 1)
+    move_best = cand[:, :4].max(1)
+    improve = (move_best.values > cand[:, IDLE]) & (move_best.values > -UNREACHABLE)
+    return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))

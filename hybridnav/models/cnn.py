@@ -1,0 +1,68 @@
+"""A small convolutional encoder over the stacked field of view (``model=cnn``).
+
+The observation is an image: 2 * N_t channels (for each of the N_t frames, the field of view and the
+guidance) on the S x S window centred on the robot. 3x3 convolutions see each cell with its
+neighbours, the same filter everywhere in the window, which is what avoidance needs ("is a moving
+obstacle on or next to the guidance cell ahead?"); G2RL and Learn-to-Follow use CNN/ResNet encoders
+for the same reason. It is kept small enough for a 2-core CPU: with the defaults it is about two
+times the paper's MLP in parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+class CNN(nn.Module):
+    """``conv3x3 -> ReLU -> conv3x3 / 2 -> ReLU [-> conv3x3 -> ReLU ...] -> flatten -> Linear(hidden)
+    -> ReLU -> Linear(out)``.
+
+    One 3x3 convolution (padding 1) per entry of ``channels``; the second one has stride 2 (the
+    15 x 15 window becomes 8 x 8), every other one keeps the resolution. With the paper's FOV
+    ``(6, 15, 15)``, ``channels = (16, 32)`` and ``hidden = 128`` that is 6 -> 16 channels at 15 x 15,
+    16 -> 32 at 8 x 8, then 2048 -> 128 -> ``out_features``. The same shape with ``out_features = 1``
+    is the PPO critic and with 5 the actor's logits or the DQN Q-values.
+
+    Args:
+        obs_shape: one observation ``(C, S, S)``, e.g. ``(6, 15, 15)``; leading batch dims are kept.
+        out_features: logits, Q-values or 1 for a value.
+        channels: output channels of each convolution, at least one.
+        hidden: width of the fully connected hidden layer.
+    """
+
+    def __init__(
+        self,
+        obs_shape: Sequence[int],
+        out_features: int,
+        channels: Sequence[int] = (16, 32),
+        hidden: int = 128,
+    ):
+        super().__init__()
+        self.obs_shape = tuple(int(d) for d in obs_shape)
+        if len(self.obs_shape) != 3:
+            raise ValueError(f"CNN needs observations of shape (C, H, W), got {self.obs_shape}")
+        self.channels = tuple(int(c) for c in channels)
+        if not self.channels or min(self.channels) < 1:
+            raise ValueError(f"config key 'model.channels' must list positive ints, got {channels!r}")
+        c_in, height, width = self.obs_shape
+        layers: list[nn.Module] = []
+        for i, c_out in enumerate(self.channels):
+            stride = 2 if i == 1 else 1
+            layers += [nn.Conv2d(c_in, c_out, kernel_size=3, stride=stride, padding=1), nn.ReLU()]
+            c_in = c_out
+            if stride == 2:
+                height, width = (height + 1) // 2, (width + 1) // 2  # ceil: padding 1, kernel 3
+        self.encoder = nn.Sequential(*layers)
+        self.in_features = c_in * height * width  # flattened encoder output
+        self.hidden = nn.Linear(self.in_features, hidden)
+        self.out = nn.Linear(hidden, out_features)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        # obs: (*B, 2*N_t, S, S) float -> (*B, out_features)
+        lead = obs.shape[: obs.dim() - 3]
+        x = self.encoder(obs.reshape(-1, *self.obs_shape))  # (prod B, C_last, S', S')
+        x = self.out(torch.relu(self.hidden(x.flatten(1))))
+        return x.view(*lead, x.shape[-1])
