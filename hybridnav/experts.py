@@ -90,14 +90,15 @@ def safe_cells(static: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
     return ~static & ~dilate4(moving)
 
 
-def reactive_actions(observation: torch.Tensor) -> torch.Tensor:
+def reactive_actions(observation: torch.Tensor, moving_value: float = -1.0) -> torch.Tensor:
     """The reactive rule on the latest frame of observations (N, 2 * N_t, S, S): (N,) long actions.
+    ``moving_value`` is the view value of a moving obstacle (``fov.moving_value``).
 
     Step onto an adjacent guidance cell ahead (value 1) or the goal (2), in action order, when it is
     safe (:func:`safe_cells`); otherwise idle.
     """
     view, guide = observation[:, -2], observation[:, -1]
-    static, moving = view == 1.0, view == -1.0
+    static, moving = view == 1.0, view == moving_value
     ahead = (guide == 1.0) | (guide == 2.0)
     ok = _neighbour_values(ahead & safe_cells(static, moving))  # (N, 5)
     ok[:, IDLE] = False

@@ -140,7 +140,7 @@ class ReactivePolicy(Policy):
     name = "reactive"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
-        return reactive_actions(td.get("observation"))
+        return reactive_actions(td.get("observation"), env.moving_value)
 
 
 class FovReplanPolicy(Policy):
@@ -152,7 +152,8 @@ class FovReplanPolicy(Policy):
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         view = td.get("observation")[:, -2]
-        return fov_replan_actions(view == 1.0, view == -1.0, env.window_guidance_index(), env.progress)
+        moving = view == env.moving_value
+        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
 
 
 class RandomPolicy(Policy):

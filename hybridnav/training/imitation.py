@@ -7,8 +7,9 @@ covers the states the greedy policy reaches and their neighbours) while the expe
 gathered so far. PPO then starts from these weights.
 
 The experts (:mod:`hybridnav.experts`) are tensor programs over the whole batch, so labelling costs
-about as much as stepping the env. Observations are stored as ``int8`` (twice the value: every
-observation value is a multiple of 0.5 in [-1, 2]), 1,350 bytes per state for the paper's FOV.
+about as much as stepping the env. Observations are stored as ``int8`` (twice the value: with the
+default values every observation value is a multiple of 0.5 in [-1, 2]; other ``fov.moving_value``
+settings must be multiples of 0.5 too), 1,350 bytes per state for the paper's FOV.
 """
 
 from __future__ import annotations
@@ -51,10 +52,11 @@ def expert_actions(name: str, env: GridNavEnv, td: TensorDictBase) -> torch.Tens
     """(N,) long actions of expert ``name`` for the env's current state (``td``: its latest output)."""
     obs = td.get("observation")
     if name == "reactive":
-        return reactive_actions(obs)
+        return reactive_actions(obs, env.moving_value)
     if name == "fov_replan":
         view = obs[:, -2]
-        return fov_replan_actions(view == 1.0, view == -1.0, env.window_guidance_index(), env.progress)
+        moving = view == env.moving_value
+        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
     raise ValueError(f"config key 'train.imitation' must be null or one of {list(EXPERTS)}, got {name!r}")
 
 
@@ -161,6 +163,12 @@ def warm_start(
     if expert not in EXPERTS:
         raise ValueError(
             f"config key 'train.imitation' must be null or one of {list(EXPERTS)}, got {expert!r}"
+        )
+    mv = world.fov.moving_value
+    if mv * 2 != round(mv * 2) or abs(mv) > 60:
+        raise ValueError(
+            f"config key 'fov.moving_value' must be a multiple of 0.5 in [-60, 60] for train.imitation "
+            f"(observations are stored as int8 halves), got {mv!r}"
         )
     env_world = replace(world, seed=seed + IMITATION_SEED_OFFSET)
     env = GridNavEnv(env_world, num_envs=settings.num_envs, device=device)

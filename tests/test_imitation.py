@@ -1,0 +1,89 @@
+"""Imitation warm start: the learner clones a batched expert (and fails to with a near-zero step size),
+config errors, and a train.py run that warm-starts PPO and records it."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hybridnav.models import MLP
+from hybridnav.models.policies import greedy_policy
+from hybridnav.training import run_settings, train
+from hybridnav.training.evaluate import GreedyEvaluator
+from hybridnav.training.imitation import ImitationSettings, warm_start
+
+from conftest import compose_cfg
+
+SMALL = (
+    "map.height=20",
+    "map.width=20",
+    "map.pool_size=128",
+    "map.prefetch=false",
+    "env.dynamic_density=0.02",
+)
+
+
+def cloned_success(lr: float) -> tuple[float, dict]:
+    settings = run_settings(compose_cfg(*SMALL))
+    torch.manual_seed(0)
+    net = MLP((6, 15, 15), 5, hidden=128)
+    im = ImitationSettings(rounds=2, frames_per_round=16_384, epochs=4, num_envs=128, lr=lr)
+    stats = warm_start(net, "fov_replan", im, settings.world, seed=0, device=torch.device("cpu"))
+    evaluator = GreedyEvaluator(settings.world, 64, seed=777)
+    return evaluator.run(greedy_policy(net)).success_rate, stats
+
+
+def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():
+    success, stats = cloned_success(1e-3)
+    assert stats["imitation/states"] >= 2 * 16_384
+    # 33k states are far from converged (the shipped recipe uses 800k), but the signal is clear
+    assert stats["imitation/accuracy"] > 0.75
+    assert success >= 0.4, f"greedy success {success:.1%} after cloning"
+    frozen, stats = cloned_success(1e-9)
+    assert stats["imitation/accuracy"] < 0.4
+    assert frozen < 0.1, f"greedy success {frozen:.1%} with a near-zero learning rate"
+
+
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        (["train.imitation=oracle"], "train.imitation"),
+        (["train.imitation=reactive", "algo=dqn"], "train.imitation"),
+        (["imitation.rounds=0"], "imitation.rounds"),
+        (["imitation.lr=-1"], "imitation.lr"),
+        (["+imitation.bogus=1"], "imitation.bogus"),
+    ],
+)
+def test_bad_imitation_settings_name_the_key(overrides, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        run_settings(compose_cfg(*overrides))
+
+
+def test_train_with_a_warm_start_records_it(tmp_path):
+    cfg = compose_cfg(
+        *SMALL,
+        "train.imitation=reactive",
+        "imitation.rounds=1",
+        "imitation.frames_per_round=2048",
+        "imitation.num_envs=64",
+        "imitation.critic_warmup_batches=1",
+        "train.total_frames=4096",
+        "train.num_envs=32",
+        "train.frames_per_batch=2048",
+        "algo.minibatch_size=512",
+        "train.eval_episodes=16",
+        "train.eval_image=false",
+        "train.progress=lines",
+    )
+    result = train(cfg, tmp_path / "run")
+    assert result.frames == 4096
+    payload = torch.load(result.checkpoint, weights_only=True)
+    assert payload["config"]["train"]["imitation"] == "reactive"
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "run"))
+    events.Reload()
+    tags = events.Tags()["scalars"]
+    assert "imitation/accuracy" in tags and "time/imitation_seconds" in tags
+    # evaluated right after the warm start (frame 0) and at the end
+    assert [e.step for e in events.Scalars("eval/success_rate")] == [0, 4096]
