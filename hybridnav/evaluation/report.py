@@ -209,15 +209,39 @@ def write_report(paths: Sequence[str | Path], out: str | Path, title: str = "") 
     return md, png
 
 
+def update_document(doc: str | Path, name: str, text: str) -> Path:
+    """Replace what lies between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->`` in ``doc``
+    (the README) by ``text``; written atomically. Raises ``ValueError`` when the markers are missing."""
+    doc = Path(doc)
+    content = doc.read_text()
+    start, end = f"<!-- results:{name} -->", f"<!-- /results:{name} -->"
+    i, j = content.find(start), content.find(end)
+    if i < 0 or j < i:
+        raise ValueError(f"{doc}: markers {start} ... {end} not found")
+    new = content[: i + len(start)] + "\n" + text.strip() + "\n" + content[j:]
+    tmp = doc.with_name(doc.name + ".tmp")
+    tmp.write_text(new)
+    tmp.replace(doc)
+    return doc
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="+", help="eval.json files or folders holding them")
     parser.add_argument("--out", default="comparison", help="output stem: writes OUT.md and OUT.png")
     parser.add_argument("--title", default="", help="chart title")
+    parser.add_argument(
+        "--readme", default=None, help="also put the tables into this file, between results markers"
+    )
+    parser.add_argument("--section", default=None, help="marker name: <!-- results:SECTION -->")
     args = parser.parse_args(argv)
     md, png = write_report(args.paths, args.out, args.title)
     print(md.read_text())
     print(f"wrote {md} and {png}")
+    if args.readme:
+        if not args.section:
+            parser.error("--readme needs --section")
+        print(f"updated {update_document(args.readme, args.section, md.read_text())}")
 
 
 if __name__ == "__main__":
