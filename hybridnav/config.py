@@ -76,6 +76,7 @@ class FovSettings:
 
     size: int = 15  #: H_l = W_l, odd and >= 3
     stack: int = 3  #: N_t, frames of history stacked in the observation
+    moving_value: float = -1.0  #: view-channel value of a moving obstacle (0 free and 1 static are fixed)
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,12 @@ def env_settings(cfg: Any) -> WorldSettings:
     _check_type("fov.size", f.size, int)
     if f.size < 3 or f.size % 2 == 0:
         raise ValueError(f"config key 'fov.size' must be odd and >= 3, got {f.size!r}")
+    _check_type("fov.moving_value", f.moving_value, float)
+    if not math.isfinite(f.moving_value) or f.moving_value in (0.0, 1.0):
+        raise ValueError(
+            f"config key 'fov.moving_value' must be finite and differ from free (0) and static (1), "
+            f"got {f.moving_value!r}"
+        )
     _check_type("fov.stack", f.stack, int)
     if f.stack < 1:
         raise ValueError(f"config key 'fov.stack' must be >= 1, got {f.stack!r}")

@@ -1,4 +1,5 @@
-"""The paper's MLP, the TorchRL policy modules, and the checkpoint file contract."""
+"""The paper's MLP, the small CNN (``model=cnn``), the TorchRL policy modules, and the checkpoint file
+contract."""
 
 from __future__ import annotations
 
@@ -10,8 +11,14 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 from hybridnav.env import make_env
-from hybridnav.models import MLP, action_spec, build_network, greedy_policy, ppo_actor, q_actor
-from hybridnav.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
+from hybridnav.models import CNN, MLP, action_spec, build_network, greedy_policy, ppo_actor, q_actor
+from hybridnav.training import run_settings, train
+from hybridnav.training.checkpoint import (
+    load_checkpoint,
+    load_policy,
+    network_from_checkpoint,
+    save_checkpoint,
+)
 
 CONF = os.path.join(os.path.dirname(__file__), "..", "conf")
 
@@ -40,7 +47,7 @@ def test_mlp_sizes_follow_the_fov_config():
 
 def test_unknown_model_is_an_error_naming_the_key():
     with pytest.raises(ValueError, match="model.name"):
-        build_network({"name": "cnn", "hidden": 8}, (6, 15, 15), 5)
+        build_network({"name": "transformer", "hidden": 8}, (6, 15, 15), 5)
 
 
 def test_actor_samples_valid_actions_and_greedy_is_argmax():
@@ -124,3 +131,108 @@ def test_incomplete_or_foreign_checkpoint_is_refused(tmp_path):
     path = save_checkpoint(tmp_path / "wrong.pt", wrong)
     with pytest.raises(ValueError, match="wrong.pt"):
         load_policy(path)
+
+
+CNN_CFG = {"name": "cnn", "channels": [16, 32], "strides": [2, 1], "hidden": 128}
+
+
+def test_cnn_layers_and_shapes_follow_the_config():
+    net = build_network(run_settings(compose_cfg("model=cnn")).model, (6, 15, 15), 5)
+    assert isinstance(net, CNN)
+    convs = [m for m in net.encoder if isinstance(m, torch.nn.Conv2d)]
+    assert [c.weight.shape for c in convs] == [(16, 6, 3, 3), (32, 16, 3, 3)]
+    assert [c.stride for c in convs] == [(2, 2), (1, 1)]
+    assert net.hidden.weight.shape == (128, 32 * 8 * 8)  # 15 x 15 -> 8 x 8 after the stride-2 conv
+    assert net.out.weight.shape == (5, 128)
+    assert sum(p.numel() for p in net.parameters()) == 268_437
+    assert net(torch.rand(4, 6, 15, 15)).shape == (4, 5)
+    assert net(torch.rand(3, 2, 6, 15, 15)).shape == (3, 2, 5)  # leading (N, T) dims are kept
+    critic = build_network({**CNN_CFG, "channels": [8, 8, 8], "strides": [1, 2, 2]}, (2, 7, 7), 1)
+    assert critic.hidden.in_features == 8 * 2 * 2  # 7 -> 7 -> 4 -> 2
+    assert critic(torch.rand(5, 2, 7, 7)).shape == (5, 1)
+
+
+def test_cnn_is_translation_aware_not_a_flattening_of_the_input():
+    torch.manual_seed(0)
+    net = CNN((6, 15, 15), 5, channels=(4,), strides=(1,), hidden=8)
+    x = torch.zeros(1, 6, 15, 15)
+    x[0, 0, 3, 3] = 1.0
+    shifted = torch.roll(x, shifts=(1, 1), dims=(2, 3))
+    feats, feats_shifted = net.encoder(x), net.encoder(shifted)
+    assert torch.allclose(torch.roll(feats, shifts=(1, 1), dims=(2, 3)), feats_shifted)  # equivariant
+
+
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        (["model=cnn", "model.channels=[]"], "model.channels"),
+        (["model=cnn", "model.channels=[16,0]"], r"model.channels\[1\]"),
+        (["model=cnn", "model.strides=[2]"], "model.strides"),
+        (["model=cnn", "model.strides=[2,3]"], r"model.strides\[1\]"),
+        (["model=cnn", "model.hidden=0"], "model.hidden"),
+        (["+model.channels=[8]"], "model.channels"),  # cnn keys under mlp
+        (["model.name=resnet"], "model.name"),
+    ],
+)
+def test_bad_model_values_name_the_key(overrides, key):
+    with pytest.raises(ValueError, match=key):
+        run_settings(compose_cfg(*overrides))
+
+
+def test_cnn_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(2)
+    net = build_network(CNN_CFG, (6, 15, 15), 5)
+    payload = {**_payload(MLP((6, 15, 15), 5, hidden=8)), "model": net.state_dict()}
+    payload["config"] = {"model": dict(CNN_CFG), "seed": 0}
+    path = save_checkpoint(tmp_path / "cnn.pt", payload)
+    back = network_from_checkpoint(load_checkpoint(path), path)
+    assert isinstance(back, CNN) and (back.channels, back.strides) == ((16, 32), (2, 1))
+    obs = torch.rand(7, 6, 15, 15)
+    assert torch.equal(back(obs), net(obs))
+    policy, config = load_policy(path)
+    assert config["model"]["name"] == "cnn"
+    assert torch.equal(policy(TensorDict({"observation": obs}, [7]))["action"], net(obs).argmax(-1))
+    wrong = {**payload, "config": {"model": {**CNN_CFG, "channels": [8, 32]}, "seed": 0}}
+    with pytest.raises(ValueError, match="wrong.pt"):
+        load_policy(save_checkpoint(tmp_path / "wrong.pt", wrong))
+
+
+TINY = [
+    "map.height=10",
+    "map.width=10",
+    "map.pool_size=8",
+    "map.pool_reuse=4",
+    "train.total_frames=256",
+    "train.num_envs=16",
+    "train.frames_per_batch=256",
+    "train.eval_every=0",
+    "train.eval_episodes=2",
+    "train.eval_image=false",
+    "train.num_threads=1",
+    "train.progress=lines",
+]
+
+
+@pytest.mark.parametrize(
+    "algo",
+    [
+        ["algo=ppo", "algo.minibatch_size=128"],
+        ["algo=dqn", "algo.batch_size=32", "algo.learning_starts=128", "algo.updates_per_batch=2"],
+    ],
+    ids=["ppo", "dqn"],
+)
+def test_cnn_trains_end_to_end_and_its_checkpoint_loads(tmp_path, algo):
+    train(compose_cfg(*TINY, "model=cnn", *algo), tmp_path)
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert ckpt["frames"] == 256 and ckpt["config"]["model"] == CNN_CFG
+    steps = ckpt["optimizer"]["state"][0]["step"].item()
+    assert steps == (4 * 2 if algo[0] == "algo=ppo" else 2)  # 4 epochs x 2 minibatches / 2 DQN updates
+    net = network_from_checkpoint(ckpt)
+    assert isinstance(net, CNN)
+    fresh = build_network(CNN_CFG, (6, 15, 15), 5)
+    assert set(net.state_dict()) == set(fresh.state_dict())
+    policy, _ = load_policy(tmp_path / "checkpoints" / "last.pt")
+    env = make_env(compose_cfg("map.height=12", "map.width=12", "map.pool_size=8"), num_envs=4)
+    td = policy(env.reset())
+    assert td["action"].shape == (4,)
+    env.step(td)

@@ -110,7 +110,7 @@ def test_dynamic_env_without_guidance(tmp_path):
         )
     )
     cfg = load_checkpoint(run / "checkpoints" / "last.pt")["config"]
-    assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False}
+    assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False, "replan": False}
     assert cfg["env"]["dynamic_density"] == 0.03
     assert TRAIN_TAGS <= set(scalar_tags(run))
 

@@ -55,7 +55,7 @@ def test_defaults_validate_and_follow_the_paper():
     [
         ("algo.name=a2c", "algo.name"),
         ("algo.optimizer=sgd", "algo.optimizer"),
-        ("model.name=cnn", "model.name"),
+        ("model.name=resnet", "model.name"),
         ("logger.name=wandb", "logger.name"),
         ("train.total_frames=100", "train.total_frames"),
         ("train.frames_per_batch=1000", "train.frames_per_batch"),

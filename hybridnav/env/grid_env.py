@@ -154,6 +154,7 @@ class GridNavEnv(EnvBase):
         self._moves = torch.tensor(MOVES, dtype=torch.int64, device=device)
         lut = (FREE, PATH_DONE, PATH_AHEAD, GOAL) if s.guidance.observe else (FREE, FREE, FREE, GOAL)
         self._guide_lut = torch.tensor(lut, dtype=torch.float32, device=device)
+        self.moving_value = float(s.fov.moving_value)  # view value of a moving obstacle (MOVING by default)
         self._replan = s.guidance.replan
         self._replan_moves = 2 * (self.fov - 1)  # moves of the re-anchored path walked per frame
         self._make_specs()
@@ -167,7 +168,11 @@ class GridNavEnv(EnvBase):
         n, s, t = self.num_envs, self.fov, self.settings.fov.stack
         self.observation_spec = Composite(
             observation=Bounded(
-                low=-1.0, high=2.0, shape=(n, 2 * t, s, s), dtype=torch.float32, device=self.device
+                low=min(-1.0, self.moving_value),
+                high=max(2.0, self.moving_value),
+                shape=(n, 2 * t, s, s),
+                dtype=torch.float32,
+                device=self.device,
             ),
             success=Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device),
             collision=Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device),
@@ -383,7 +388,7 @@ class GridNavEnv(EnvBase):
             slot = torch.where(inside, orow * s + ocol, s * s)
             occ = torch.zeros(n, s * s + 1, dtype=torch.bool, device=self.device)
             occ.scatter_(1, slot, True)
-            view.masked_fill_(occ[:, : s * s].view(n, s, s), MOVING)
+            view.masked_fill_(occ[:, : s * s].view(n, s, s), self.moving_value)
         # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end);
         # compared in the grid's own small dtype, which is much cheaper than promoting to int64
         if self._replan and self.settings.guidance.observe:

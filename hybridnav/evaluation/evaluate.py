@@ -221,11 +221,14 @@ def _evaluate(
         else {"algo": ckpt["algo"], "frames": ckpt.get("frames"), "seed": ckpt["config"].get("seed")},
         **metrics,
         "wall_seconds": time.perf_counter() - started,
+        "command": "python eval.py " + " ".join(overrides) if overrides else None,
         "config": resolved,
     }
     out_dir = Path(output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "eval.json").write_text(json.dumps(result, indent=2))
+    tmp = out_dir / "eval.json.tmp"  # atomic: a reader never sees half a file
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out_dir / "eval.json")
     write_episodes_csv(records, out_dir / "episodes.csv")
     if traces:
         render_dir = out_dir / "renders"

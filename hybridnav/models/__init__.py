@@ -16,7 +16,7 @@ from hybridnav.models.policies import MASK_KEY, greedy_policy, ppo_actor, ppo_cr
 NUM_ACTIONS = 5
 MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN}
 #: the ``model`` config keys each network is built from (besides ``name``)
-MODEL_KEYS: dict[str, tuple[str, ...]] = {"mlp": ("hidden",), "cnn": ("channels", "hidden")}
+MODEL_KEYS: dict[str, tuple[str, ...]] = {"mlp": ("hidden",), "cnn": ("channels", "strides", "hidden")}
 
 
 def action_spec(device: torch.device | str = "cpu") -> Categorical:

@@ -104,8 +104,10 @@ class ModelSettings:
     #: (:class:`hybridnav.models.CNN`)
     name: str = "mlp"
     hidden: int = 128  #: hidden width (the paper: 128)
-    #: ``cnn`` only (null for ``mlp``): output channels of each 3x3 conv, the second one with stride 2
+    #: ``cnn`` only (null for ``mlp``): output channels of each 3x3 convolution, in order
     channels: list[int] | None = None
+    #: ``cnn`` only (null for ``mlp``): stride (1 or 2) of each convolution, as many as ``channels``
+    strides: list[int] | None = None
 
 
 @dataclass(frozen=True)
@@ -266,6 +268,29 @@ def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: Any) -> None
         )
 
 
+def _check_model(m: ModelSettings) -> None:
+    _choice("model.name", m.name, MODEL_NAMES)
+    _int("model.hidden", m.hidden, 1)
+    if m.name != "cnn":
+        for key in ("channels", "strides"):
+            if getattr(m, key) is not None:
+                raise ValueError(f"config key 'model.{key}' is only for model=cnn, got {getattr(m, key)!r}")
+        return
+    if not isinstance(m.channels, list) or not m.channels:
+        raise ValueError(f"config key 'model.channels' must be a non-empty list for cnn, got {m.channels!r}")
+    for i, c in enumerate(m.channels):
+        _int(f"model.channels[{i}]", c, 1)
+    if not isinstance(m.strides, list) or len(m.strides) != len(m.channels):
+        raise ValueError(
+            f"config key 'model.strides' must list one stride per model.channels entry "
+            f"({len(m.channels)}), got {m.strides!r}"
+        )
+    for i, st in enumerate(m.strides):
+        _int(f"model.strides[{i}]", st, 1)
+        if st > 2:
+            raise ValueError(f"config key 'model.strides[{i}]' must be 1 or 2, got {st!r}")
+
+
 def run_settings(cfg: Any) -> RunSettings:
     """Validate the composed root config (env and training parts) and return typed settings.
 
@@ -288,19 +313,7 @@ def run_settings(cfg: Any) -> RunSettings:
         _check_dqn(algo)
 
     model = build_section(ModelSettings, "model", config_node(cfg, "model"))
-    _choice("model.name", model.name, MODEL_NAMES)
-    _int("model.hidden", model.hidden, 1)
-    if model.name == "cnn":
-        if not isinstance(model.channels, list) or not model.channels:
-            raise ValueError(
-                f"config key 'model.channels' must be a non-empty list for model=cnn, got {model.channels!r}"
-            )
-        for i, c in enumerate(model.channels):
-            _int(f"model.channels[{i}]", c, 1)
-    elif model.channels is not None:
-        raise ValueError(
-            f"config key 'model.channels' is only for model=cnn, got {model.channels!r} for {model.name}"
-        )
+    _check_model(model)
 
     logger = build_section(LoggerSettings, "logger", config_node(cfg, "logger"))
     _choice("logger.name", logger.name, LOGGER_NAMES)
