@@ -11,6 +11,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from hybridnav.config import WorldSettings
 from hybridnav.env import GridNavEnv
+from hybridnav.worlds import Worlds
 
 
 @dataclass
@@ -36,12 +37,20 @@ class GreedyEvaluator:
 
     The eval env has a pool of exactly ``episodes`` worlds; before every evaluation it is reseeded, so
     each evaluation sees the same worlds. Each env runs its first episode to its end (goal, collision
-    or the step limit); the returned rates are over those episodes.
+    or the step limit); the returned rates are over those episodes. With ``worlds`` (hand-built) env
+    ``i`` plays world ``i % worlds.size`` instead.
     """
 
-    def __init__(self, world: WorldSettings, episodes: int, seed: int, device: torch.device | str = "cpu"):
+    def __init__(
+        self,
+        world: WorldSettings,
+        episodes: int,
+        seed: int,
+        device: torch.device | str = "cpu",
+        worlds: Worlds | None = None,
+    ):
         settings = replace(world, seed=seed, map=replace(world.map, pool_size=episodes, pool_reuse=1))
-        self.env = GridNavEnv(settings, num_envs=episodes, device=device)
+        self.env = GridNavEnv(settings, num_envs=episodes, device=device, worlds=worlds)
         self.seed = seed
         self.episodes = episodes
 

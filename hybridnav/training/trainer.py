@@ -31,6 +31,7 @@ from hybridnav.training.evaluate import GreedyEvaluator
 from hybridnav.training.metrics import EpisodeTracker
 from hybridnav.training.monitor import Monitor, flatten
 from hybridnav.training.optim import DivergedError
+from hybridnav.worlds import Worlds
 
 log = logging.getLogger("hybridnav.train")
 
@@ -111,10 +112,14 @@ def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: lis
         )
 
 
-def _make_collector(settings: RunSettings, policy: Any, env_seed: int, device: torch.device):
+def _make_collector(
+    settings: RunSettings, policy: Any, env_seed: int, device: torch.device, worlds: Worlds | None = None
+):
     t = settings.train
     if t.collector == "single":
-        env = GridNavEnv(replace(settings.world, seed=env_seed), num_envs=t.num_envs, device=device)
+        env = GridNavEnv(
+            replace(settings.world, seed=env_seed), num_envs=t.num_envs, device=device, worlds=worlds
+        )
         return Collector(
             env,
             policy,
@@ -126,7 +131,9 @@ def _make_collector(settings: RunSettings, policy: Any, env_seed: int, device: t
         )
     world = settings.world
     factories = [
-        functools.partial(GridNavEnv, replace(world, seed=env_seed + i), num_envs=t.num_envs, device=device)
+        functools.partial(
+            GridNavEnv, replace(world, seed=env_seed + i), num_envs=t.num_envs, device=device, worlds=worlds
+        )
         for i in range(t.num_workers)
     ]
     return MultiSyncCollector(
@@ -141,8 +148,12 @@ def _make_collector(settings: RunSettings, policy: Any, env_seed: int, device: t
     )
 
 
-def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
+def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds | None = None) -> TrainResult:
     """Train as ``cfg`` (the composed root config) says, writing everything under ``run_dir``.
+
+    With ``worlds`` (hand-built worlds, e.g. for learning tests) the training envs and the greedy
+    evaluation play exactly those worlds, in order, instead of generating pools (the ``map`` group is
+    then ignored, and the checkpoint's config alone does not describe them).
 
     Raises:
         ValueError / FileNotFoundError: bad config or resume file, before any training starts.
@@ -176,7 +187,9 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
     env_seed = settings.seed
 
     # Create the algorithm (networks, loss, optimizer, buffer)
-    evaluator = GreedyEvaluator(settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device)
+    evaluator = GreedyEvaluator(
+        settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device, worlds=worlds
+    )
     algo = build_algorithm(settings, obs_shape, action_spec(device), device)
     frames, batches, best, last_eval = 0, 0, None, None
     if resume is not None:
@@ -220,7 +233,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> TrainResult:
         warmup_batches = settings.imitation.critic_warmup_batches
 
     # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
-    collector = _make_collector(settings, algo.policy, env_seed, device)
+    collector = _make_collector(settings, algo.policy, env_seed, device, worlds)
     tracker = EpisodeTracker()
     last_path = ckpt_dir / "last.pt"
     next_eval = frames + t.eval_every if t.eval_every else None
