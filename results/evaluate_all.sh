@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
+# policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
+# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed (default: all). Each eval.json also
+# records the exact command that produced it ("command").
+set -euo pipefail
+cd "$(dirname "$0")/.."
+E="python eval.py eval.progress=false"
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed}")
+sections=(${sections[@]})
+has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
+
+if has dynamic50; then  # the 500 never-seen 50x50 dynamic worlds (eval.seed=12345)
+  for p in astar astar_replan reactive fov_replan random; do
+    $E policy=$p hydra.run.dir=results/dynamic50/$p
+  done
+  for m in hybrid_paper hybrid hybrid_shielded; do
+    $E policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic50/$m
+    $E policy=ppo checkpoint=models/$m.pt eval.actions=sample hydra.run.dir=results/dynamic50/${m}_sampled
+  done
+fi
+if has static50; then  # Table I row 1: static worlds
+  $E env=static policy=ppo checkpoint=models/static.pt hydra.run.dir=results/static50/static
+  $E env=static policy=astar hydra.run.dir=results/static50/astar
+fi
+if has noguid50; then  # Table I row 2: dynamic worlds, no guidance
+  $E guidance=off policy=ppo checkpoint=models/no_guidance.pt hydra.run.dir=results/noguid50/no_guidance
+fi
+if has dynamic100; then  # 100x100 random maps (1 % moving obstacles = 100), never trained on
+  M="map.height=100 map.width=100 eval.episodes=200 eval.pool_size=200"
+  $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/dynamic100/hybrid
+  $E $M policy=astar_replan hydra.run.dir=results/dynamic100/astar_replan
+  $E $M policy=astar hydra.run.dir=results/dynamic100/astar
+fi
+if has movingai; then  # the eight real MovingAI maps, never trained on
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
+    $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/movingai/$n/hybrid
+    $E $M policy=astar_replan hydra.run.dir=results/movingai/$n/astar_replan
+  done
+fi
+if has speed; then  # decision time per step vs map size (G2RL's argument)
+  for s in 50 100 200; do
+    M="map.height=$s map.width=$s eval.episodes=32 eval.pool_size=32 eval.num_envs=32"
+    $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/speed/${s}x${s}/hybrid
+    $E $M policy=astar_replan hydra.run.dir=results/speed/${s}x${s}/astar_replan
+  done
+fi
