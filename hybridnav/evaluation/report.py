@@ -70,8 +70,9 @@ def find_results(paths: Sequence[str | Path]) -> list[Path]:
     return found
 
 
-def load_results(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
-    """The parsed ``eval.json`` files, each with its ``path`` and a short ``label`` added."""
+def load_results(paths: Sequence[str | Path], dir_labels: bool = False) -> list[dict[str, Any]]:
+    """The parsed ``eval.json`` files, each with its ``path`` and a short ``label`` added (with
+    ``dir_labels`` the name of the folder holding the file, e.g. ``results/dynamic50/hybrid``)."""
     out = []
     for path in find_results(paths):
         try:
@@ -82,7 +83,7 @@ def load_results(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
         if missing or "policy" not in data:
             raise ValueError(f"{path} is not an eval.json of eval.py (missing {missing or ['policy']})")
         data["path"] = str(path)
-        data["label"] = label_of(data)
+        data["label"] = Path(data["path"]).parent.name if dir_labels else label_of(data)
         out.append(data)
     return out
 
@@ -198,9 +199,11 @@ def bar_chart(results: Sequence[dict[str, Any]], path: str | Path, title: str = 
     plt.close(fig)
 
 
-def write_report(paths: Sequence[str | Path], out: str | Path, title: str = "") -> tuple[Path, Path]:
+def write_report(
+    paths: Sequence[str | Path], out: str | Path, title: str = "", dir_labels: bool = False
+) -> tuple[Path, Path]:
     """Write ``<out>.md`` and ``<out>.png`` comparing the evaluations found in ``paths``."""
-    results = load_results(paths)
+    results = load_results(paths, dir_labels)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     md, png = out.with_suffix(".md"), out.with_suffix(".png")
@@ -234,8 +237,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--readme", default=None, help="also put the tables into this file, between results markers"
     )
     parser.add_argument("--section", default=None, help="marker name: <!-- results:SECTION -->")
+    parser.add_argument("--dir-labels", action="store_true", help="label each row by its eval.json's folder")
     args = parser.parse_args(argv)
-    md, png = write_report(args.paths, args.out, args.title)
+    md, png = write_report(args.paths, args.out, args.title, args.dir_labels)
     print(md.read_text())
     print(f"wrote {md} and {png}")
     if args.readme:
