@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from hybridnav.models import MLP
 from hybridnav.models.policies import greedy_policy
-from hybridnav.training import run_settings, train
+from hybridnav.training import load_policy, run_settings, train
 from hybridnav.training.evaluate import GreedyEvaluator
+from hybridnav.training.export import export_model
 from hybridnav.training.imitation import ImitationSettings, warm_start
 
 from conftest import compose_cfg
@@ -87,3 +89,26 @@ def test_train_with_a_warm_start_records_it(tmp_path):
     assert "imitation/accuracy" in tags and "time/imitation_seconds" in tags
     # evaluated right after the warm start (frame 0) and at the end
     assert [e.step for e in events.Scalars("eval/success_rate")] == [0, 4096]
+
+    # exported for shipping: the actor and config only, loadable as a greedy policy
+    model = tmp_path / "models" / "m.pt"
+    export_model(result.checkpoint, model)
+    assert model.stat().st_size < result.checkpoint.stat().st_size / 3
+    shipped = torch.load(model, weights_only=True)
+    assert "optimizer" not in shipped and "critic" not in shipped
+    policy, config = load_policy(model)
+    reference, _ = load_policy(result.checkpoint)
+    obs = torch.rand(8, 6, 15, 15)
+    assert torch.equal(
+        policy(TensorDict({"observation": obs}, [8]))["action"],
+        reference(TensorDict({"observation": obs}, [8]))["action"],
+    )
+    assert config["train"]["imitation"] == "reactive"
+
+
+def test_export_refuses_a_file_that_is_not_a_checkpoint(tmp_path):
+    bad = tmp_path / "notes.pt"
+    bad.write_text("hello")
+    with pytest.raises(ValueError, match="notes.pt"):
+        export_model(bad, tmp_path / "out.pt")
+    assert not (tmp_path / "out.pt").exists()

@@ -67,7 +67,14 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as err:
-        raise ValueError(f"checkpoint file {path} is truncated or not a hybridnav checkpoint: {err}") from err
+        # torch's own text for a non-checkpoint advises weights_only=False: wrong for an untrusted file
+        raise ValueError(
+            f"checkpoint file {path} is truncated or not a hybridnav checkpoint ({type(err).__name__})"
+        ) from err
+    except Exception as err:  # any other failure to parse the file (e.g. KeyError on a text file)
+        raise ValueError(
+            f"checkpoint file {path} is truncated or not a hybridnav checkpoint ({type(err).__name__})"
+        ) from err
     if not isinstance(payload, dict):
         raise ValueError(f"checkpoint file {path} holds a {type(payload).__name__}, not a checkpoint dict")
     missing = [k for k in REQUIRED if k not in payload]
