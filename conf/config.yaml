@@ -23,7 +23,7 @@ train:
   num_workers: 2
   num_threads: null  # torch threads in the trainer; null = torch default
   eval_every: 500000  # frames between greedy evaluations on the fixed eval worlds (0: end only)
-  eval_episodes: 64  # fixed eval worlds, seeded seed + eval_seed_offset (disjoint from training)
+  eval_episodes: 256  # fixed eval worlds, seeded seed + eval_seed_offset (disjoint from training); +-6 points
   eval_seed_offset: 10000
   eval_image: true  # log one rendered eval episode per evaluation as eval/episode
   checkpoint_every: 500000  # frames between checkpoints/last.pt writes (0: end only)

@@ -175,6 +175,16 @@ def _evaluate(
                 f"config key 'env.action_mask' is {eval_mask!r} but {checkpoint} was trained with "
                 f"env.action_mask={trained_mask!r}; evaluate it with env.action_mask={trained_mask}"
             )
+        # What the observation means must match training too (same shape, other meaning otherwise).
+        for key, default in (("fov.moving_value", -1.0), ("guidance.replan", False)):
+            group, name = key.split(".")
+            then = (stored.get(group) or {}).get(name, default)
+            now = (resolved.get(group) or {}).get(name, default)
+            if then != now:
+                raise ValueError(
+                    f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
+                    f"the observation would not mean what the model learnt; evaluate it with {key}={then}"
+                )
     else:
         policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
     # What the episodes really run under: one pass over never-seen worlds, seeded eval.seed.

@@ -40,7 +40,7 @@ class TrainSettings:
     num_workers: int = 2  #: processes for ``collector=multi``
     num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)
     eval_every: int = 500_000  #: frames between greedy evaluations (0: only at the end)
-    eval_episodes: int = 64  #: episodes (one per fixed eval world) per evaluation
+    eval_episodes: int = 256  #: episodes (one per fixed eval world) per evaluation
     eval_seed_offset: int = 10_000  #: eval worlds use ``seed + eval_seed_offset``, disjoint from training
     eval_image: bool = True  #: log one rendered eval episode as an image (``eval/episode``)
     checkpoint_every: int = 500_000  #: frames between ``checkpoints/last.pt`` writes (0: only at the end)
