@@ -1,0 +1,2 @@
+- eval.progress=false
+- policy=reactive
