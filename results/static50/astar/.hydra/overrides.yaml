@@ -1,0 +1,3 @@
+- eval.progress=false
+- env=static
+- policy=astar

@@ -1,0 +1,4 @@
+- eval.progress=false
+- env=static
+- policy=ppo
+- checkpoint=models/static.pt
