@@ -1,0 +1,4 @@
+- eval.progress=false
+- guidance=off
+- policy=ppo
+- checkpoint=models/no_guidance.pt
