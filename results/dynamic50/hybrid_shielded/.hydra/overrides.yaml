@@ -1,0 +1,4 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid_shielded.pt
+- eval.actions=greedy
