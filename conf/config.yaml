@@ -41,6 +41,7 @@ imitation:
   lr: 1.0e-3  # Adam, cross-entropy on the expert's actions
   num_envs: 256  # envs stepped together while collecting
   critic_warmup_batches: 4  # first PPO batches train only the critic, so the cloned actor is kept
+  dynamic_density: null  # moving-obstacle density of the imitation worlds (null: env.dynamic_density)
 
 hydra:
   run:

@@ -37,6 +37,7 @@ if has movingai; then  # the eight real MovingAI maps, never trained on
     n=$(basename "$f" .map)
     M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
     $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/movingai/$n/hybrid
+    $E $M policy=ppo checkpoint=models/hybrid_shielded.pt hydra.run.dir=results/movingai/$n/hybrid_shielded
     $E $M policy=astar_replan hydra.run.dir=results/movingai/$n/astar_replan
   done
 fi

@@ -53,6 +53,7 @@ def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():
         (["train.imitation=reactive", "algo=dqn"], "train.imitation"),
         (["imitation.rounds=0"], "imitation.rounds"),
         (["imitation.lr=-1"], "imitation.lr"),
+        (["imitation.dynamic_density=1.5"], "imitation.dynamic_density"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

@@ -261,6 +261,12 @@ def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: Any) -> None
         _int(f"imitation.{key}", getattr(im, key), 1)
     _int("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
     _float("imitation.lr", im.lr, 0.0, strict_low=True)
+    if im.dynamic_density is not None:
+        _float("imitation.dynamic_density", im.dynamic_density, 0.0)
+        if im.dynamic_density >= 1.0:
+            raise ValueError(
+                f"config key 'imitation.dynamic_density' must be in [0, 1), got {im.dynamic_density!r}"
+            )
     if t.imitation is not None and algo.name not in PPO_NAMES:
         raise ValueError(
             f"config key 'train.imitation' ({t.imitation!r}) warm-starts a PPO actor, "

@@ -46,6 +46,7 @@ class ImitationSettings:
     lr: float = 1e-3  #: Adam learning rate of the cloning loss
     num_envs: int = 256  #: envs stepped together while collecting
     critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
+    dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)
 
 
 def expert_actions(name: str, env: GridNavEnv, td: TensorDictBase) -> torch.Tensor:
@@ -171,6 +172,8 @@ def warm_start(
             f"(observations are stored as int8 halves), got {mv!r}"
         )
     env_world = replace(world, seed=seed + IMITATION_SEED_OFFSET)
+    if settings.dynamic_density is not None:  # denser traffic: more near encounters per labelled state
+        env_world = replace(env_world, env=replace(world.env, dynamic_density=settings.dynamic_density))
     env = GridNavEnv(env_world, num_envs=settings.num_envs, device=device)
     generator = torch.Generator(device=device)
     generator.manual_seed(seed + IMITATION_SEED_OFFSET)

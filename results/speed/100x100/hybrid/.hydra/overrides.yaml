@@ -1,0 +1,8 @@
+- eval.progress=false
+- map.height=100
+- map.width=100
+- eval.episodes=32
+- eval.pool_size=32
+- eval.num_envs=32
+- policy=ppo
+- checkpoint=models/hybrid.pt

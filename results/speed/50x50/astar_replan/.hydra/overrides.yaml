@@ -1,0 +1,7 @@
+- eval.progress=false
+- map.height=50
+- map.width=50
+- eval.episodes=32
+- eval.pool_size=32
+- eval.num_envs=32
+- policy=astar_replan
