@@ -164,9 +164,14 @@ def _copy(checkpoint: Path, tmp: Path) -> Path:
         (_copy, ("policy=ppo", "guidance.replan=true"), ValueError, r"'guidance\.replan' is True.*=False"),
     ],
     ids=[
-        "truncated", "not-a-checkpoint", "wrong-algo", "wrong-fov", "checkpoint-for-astar",
-        "other-moving-value", "other-guidance-reading",
-    ],  # fmt: skip
+        "truncated",
+        "not-a-checkpoint",
+        "wrong-algo",
+        "wrong-fov",
+        "checkpoint-for-astar",
+        "other-moving-value",
+        "other-guidance-reading",
+    ],
 )
 def test_bad_checkpoints(checkpoint, tmp_path, make, overrides, error, match):
     path = make(checkpoint, tmp_path)
