@@ -275,3 +275,30 @@ def test_slurm_launcher_config_composes():
     check_ok(proc)
     assert "hydra_submitit_launcher.submitit_launcher.SlurmLauncher" in proc.stdout
     assert "partition: cpu" in proc.stdout and "cpus_per_task: 2" in proc.stdout
+
+
+def test_resume_accepts_checkpoints_older_than_the_new_keys():
+    """A checkpoint written before env.action_mask, guidance.replan, fov.moving_value, algo.anneal_lr,
+    algo.ortho_init and the imitation node existed resumes under a config that keeps their defaults,
+    and is refused when one of them changes."""
+    import copy
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from hybridnav.training.trainer import check_resume
+
+    def cfg(*extra):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+            return OmegaConf.to_container(compose("config", overrides=list(extra)), resolve=True)
+
+    old = copy.deepcopy(cfg())
+    for group, key in (("env", "action_mask"), ("guidance", "replan"), ("fov", "moving_value")):
+        del old[group][key]
+    for key in ("anneal_lr", "ortho_init"):
+        del old["algo"][key]
+    del old["imitation"]
+    payload = {"config": old, "obs_shape": [6, 15, 15]}
+    check_resume(payload, cfg(), [6, 15, 15], Path("old.pt"))
+    with pytest.raises(ValueError, match=r"fov\.moving_value=-1\.0 \(now 2\.0\)"):
+        check_resume(payload, cfg("fov.moving_value=2.0"), [6, 15, 15], Path("old.pt"))

@@ -36,7 +36,16 @@ from hybridnav.worlds import Worlds
 log = logging.getLogger("hybridnav.train")
 
 # Config nodes that may change when resuming (budget, cadence, device, logging); all else must match.
-RESUMABLE_NODES = ("train", "logger")
+RESUMABLE_NODES = ("train", "logger", "imitation")  # imitation runs before PPO only, never on resume
+# Keys added after checkpoints were first written, with the value an older checkpoint implicitly used:
+# a checkpoint without the key resumes when the config keeps that value.
+IMPLICIT_DEFAULTS = {
+    "env.action_mask": "none",
+    "guidance.replan": False,
+    "fov.moving_value": -1.0,
+    "algo.anneal_lr": False,
+    "algo.ortho_init": False,
+}
 
 
 @dataclass
@@ -100,6 +109,7 @@ def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: lis
         )
     now = {k: v for k, v in flatten(config).items() if k.split(".")[0] not in RESUMABLE_NODES}
     then = {k: v for k, v in flatten(payload["config"]).items() if k.split(".")[0] not in RESUMABLE_NODES}
+    then = {**{k: v for k, v in IMPLICIT_DEFAULTS.items() if k in now}, **then}
     diff = sorted(k for k in set(now) | set(then) if now.get(k, "<unset>") != then.get(k, "<unset>"))
     if diff:
         shown = ", ".join(f"{k}={then.get(k, '<unset>')!r} (now {now.get(k, '<unset>')!r})" for k in diff[:6])
