@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
-# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed (default: all). Each eval.json also
+# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations (default: all). Each eval.json also
 # records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations}")
 sections=(${sections[@]})
 has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
 
@@ -46,5 +46,14 @@ if has speed; then  # decision time per step vs map size (G2RL's argument)
     M="map.height=$s map.width=$s eval.episodes=32 eval.pool_size=32 eval.num_envs=32"
     $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/speed/${s}x${s}/hybrid
     $E $M policy=astar_replan hydra.run.dir=results/speed/${s}x${s}/astar_replan
+  done
+fi
+if has ablations; then  # scored after hybrid.pt's MovingAI breakdown was seen: not counted toward targets
+  m=hybrid_dense_imitation
+  $E policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/ablations/dynamic50/$m
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    $E map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 policy=ppo checkpoint=models/$m.pt \
+      hydra.run.dir=results/ablations/movingai/$n/$m
   done
 fi
