@@ -1,0 +1,57 @@
+"""The models in models/ load safely, run in eval.py's path from a fresh clone, and the paper-faithful
+ones say so in their stored config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from hybridnav.evaluation import evaluate
+from hybridnav.training import load_policy
+
+from conftest import CONF, ROOT
+
+MODELS = ROOT / "models"
+PAPER_FAITHFUL = {"static.pt": "static", "no_guidance.pt": "dynamic", "hybrid_paper.pt": "dynamic"}
+ALL = sorted(p.name for p in MODELS.glob("*.pt"))
+
+
+def test_the_issue_s_models_are_shipped():
+    assert {"static.pt", "no_guidance.pt", "hybrid_paper.pt", "hybrid.pt", "hybrid_shielded.pt"} <= set(ALL)
+    for name in ALL:
+        assert (MODELS / name).stat().st_size < 4_000_000, name  # a few MB at most
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_FAITHFUL))
+def test_paper_faithful_models_store_the_paper_setup(name):
+    payload = torch.load(MODELS / name, weights_only=True)
+    c = payload["config"]
+    assert payload["algo"] == "ppo" and payload["frames"] <= 5_000_000
+    assert c["model"] == {"name": "mlp", "hidden": 128}
+    assert c["train"]["imitation"] is None
+    assert c["env"]["action_mask"] == "none" and c["env"]["name"] == PAPER_FAITHFUL[name]
+    assert c["guidance"]["replan"] is False
+    assert c["fov"]["size"] == 15 and c["fov"]["stack"] == 3
+    assert c["reward"] == {"r1": -1.0, "r2": 10.0, "r3": 4.0, "r_collision": -100.0, "r_terminal": 100.0}
+    assert payload["obs_shape"] == [6, 15, 15]
+    assert c["guidance"]["observe"] is (name != "no_guidance.pt")
+
+
+def test_hybrid_shielded_is_the_only_shielded_model():
+    for name in ALL:
+        mask = torch.load(MODELS / name, weights_only=True)["config"]["env"]["action_mask"]
+        assert (mask == "shield") is (name == "hybrid_shielded.pt"), name
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_shipped_model_runs_in_eval(name, tmp_path):
+    policy, config = load_policy(MODELS / name)
+    overrides = ["policy=ppo", f"checkpoint={MODELS / name}", "eval.episodes=4", "eval.num_envs=4"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("eval", overrides=[*overrides, "eval.progress=false", "eval.pool_size=4"])
+    result = evaluate(cfg, tmp_path, overrides=overrides, echo=False)
+    assert result["episodes"] == 4 and Path(tmp_path / "eval.json").is_file()
+    assert result["config"]["env"]["action_mask"] == config["env"]["action_mask"]  # the stored env is used
