@@ -1,6 +1,6 @@
 """Evaluate a policy on seeded worlds: `python eval.py policy=astar_replan eval.episodes=200`.
 
-See docs/evaluation.md. All logic lives in :mod:`hybridnav.evaluation`.
+See the README, "Evaluation". All logic lives in :mod:`hybridnav.evaluation`.
 """
 
 import hydra

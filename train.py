@@ -1,4 +1,4 @@
-"""Train a local planner: ``python train.py [group=option ...] [key=value ...]`` (see docs/training.md)."""
+"""Train a local planner: ``python train.py [group=option ...] [key=value ...]`` (README, "Training")."""
 
 from __future__ import annotations
 

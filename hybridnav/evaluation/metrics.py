@@ -1,6 +1,6 @@
 """Episode records and the evaluation metrics (the paper's, section IV.C, and G2RL's).
 
-Definitions, over the N evaluated episodes (``docs/evaluation.md`` repeats them):
+Definitions, over the N evaluated episodes (the README's "Evaluation" section repeats them):
 
 * ``success_rate``: episodes that reached the goal / N (Eq. 2, "goal reached maps / total maps").
 * ``collision_rate``: episodes with at least one collision / N (with ``env.collision_ends_episode``

@@ -3,7 +3,7 @@
 An episode is described by plain arrays (an :class:`EpisodeTrace`), so anything that steps the env
 (the evaluation runner, a training loop) can record one and draw it. Cells are ``(row, col)``.
 
-Drawing conventions (see ``docs/evaluation.md``): free cells white, static obstacles dark grey, the
+Drawing conventions (see the README, "Pictures"): free cells white, static obstacles dark grey, the
 A* guidance P_g a light-blue band, the robot's trajectory so far a blue line ending in the robot (blue
 disc), moving obstacles orange discs with fading trails of their last ``trail`` cells, the start a
 green square, the goal a red outline, the robot's field of view a thin outline; the title names the
