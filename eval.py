@@ -7,13 +7,15 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from hybridnav.cli import user_errors
 from hybridnav.evaluation import evaluate
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
-    evaluate(cfg, hc.runtime.output_dir, overrides=list(hc.overrides.task))
+    with user_errors():  # a bad config value, map or checkpoint: "error: ..." and exit 2
+        evaluate(cfg, hc.runtime.output_dir, overrides=list(hc.overrides.task))
 
 
 if __name__ == "__main__":

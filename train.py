@@ -8,6 +8,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from hybridnav.cli import user_errors
 from hybridnav.training import train
 from hybridnav.training.sweep import register_resolvers
 
@@ -18,7 +19,8 @@ EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
-    result = train(cfg, HydraConfig.get().runtime.output_dir)
+    with user_errors():  # a bad config value, map or resume file: "error: ..." and exit 2
+        result = train(cfg, HydraConfig.get().runtime.output_dir)
     if result.stopped_by is not None:  # checkpoint written; a signal also ends a sweep
         sys.exit(EXIT_CODES[result.stopped_by])
     return result.best_eval_success  # the sweep objective

@@ -118,8 +118,14 @@ def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_pat
 
 def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
     proc = run_cli("eval.py", "policy=ppo", f"hydra.run.dir={tmp_path / 'x'}")
-    assert proc.returncode != 0
+    assert proc.returncode == 2
     assert "checkpoint=PATH" in proc.stderr and "policy=ppo" in proc.stderr
+    # a file that is not a checkpoint: one line naming it, no traceback, no weights_only=False advice
+    proc = run_cli("eval.py", "policy=ppo", "checkpoint=README.md", f"hydra.run.dir={tmp_path / 'y'}")
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert lines[-1].startswith("error: config key 'checkpoint'") and "README.md" in lines[-1]
+    assert "Traceback" not in proc.stderr and "weights_only=False" not in proc.stderr
 
 
 def test_movingai_map(tmp_path):

@@ -218,7 +218,14 @@ def test_resume_with_a_different_model_or_fov_is_refused(tmp_path):
 
 def test_bad_cli_values_fail_before_training(tmp_path):
     proc = run_train(*TINY, "train.total_frames=100", f"hydra.run.dir={tmp_path / 'r'}")
-    assert proc.returncode != 0 and "train.total_frames" in proc.stderr and "below one batch" in proc.stderr
+    assert proc.returncode == 2 and "train.total_frames" in proc.stderr and "below one batch" in proc.stderr
+    assert "Traceback" not in proc.stderr and "error: config key 'train.total_frames'" in proc.stderr
+    env = {**os.environ, "HYDRA_FULL_ERROR": "1"}  # the full trace on request
+    full = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), "fov.size=4", f"hydra.run.dir={tmp_path / 'f'}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert full.returncode != 0 and "Traceback" in full.stderr and "fov.size" in full.stderr
     proc = run_train("algo=sac", f"hydra.run.dir={tmp_path / 'r'}")
     assert proc.returncode != 0 and "algo" in proc.stderr and "sac" in proc.stderr
     assert not (tmp_path / "r" / "checkpoints").exists()
