@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from hybridnav.env import GridNavEnv, make_env
-from hybridnav.env.grid_env import GOAL, IDLE, MOVING, PATH_AHEAD, PATH_DONE, RIGHT, STATIC
+from hybridnav.env.grid_env import DOWN, GOAL, IDLE, LEFT, MOVING, PATH_AHEAD, PATH_DONE, RIGHT, STATIC, UP
 from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
 from hybridnav.worlds import make_world
@@ -230,9 +230,29 @@ def test_invalid_actions_are_rejected():
 
 
 def test_an_a_star_follower_finishes_within_the_default_step_limit():
-    env = make_env(compose_cfg("env=static", "map.pool_size=16"), num_envs=1)
+    """Walk every world's guidance through env.step: each episode ends at the goal, in L steps, well
+    inside the default limit H * W, and never truncated."""
+    n = 16
+    env = make_env(compose_cfg("env=static", "map.pool_size=16", "map.prefetch=false"), num_envs=n)
     assert env.max_steps == 50 * 50
-    assert int(env.worlds.path_len.max()) < env.max_steps
+    td = env.reset()
+    length = env.worlds.path_len[env.world_id].clone()  # (N,) moves on each guidance
+    path = env.worlds.path[env.world_id].clone()  # (N, L + 1) flat cells
+    done = torch.zeros(n, dtype=torch.bool)
+    for t in range(int(length.max())):
+        here, nxt = path[:, min(t, path.shape[1] - 1)], path[:, min(t + 1, path.shape[1] - 1)]
+        d = nxt - here  # +-1 column, +-W row, 0 once arrived
+        action = torch.full((n,), IDLE)
+        action[d == -env.width], action[d == env.width] = UP, DOWN
+        action[d == -1], action[d == 1] = LEFT, RIGHT
+        td.set("action", action)
+        out = env.step(td)["next"]
+        ended = out["done"].reshape(n) & ~done
+        assert bool((length[ended] == t + 1).all()) and bool(out["success"].reshape(n)[ended].all())
+        assert not bool(out["truncated"].reshape(n).any())
+        done |= ended
+        td = out
+    assert bool(done.all()) and int(length.max()) < env.max_steps
 
 
 def test_num_envs_must_be_positive():

@@ -133,7 +133,10 @@ def test_movingai_map(tmp_path):
     cfg = compose_eval("policy=astar_replan", "map=movingai", f"map.path={path}", "eval.episodes=4")
     result = evaluate(cfg, tmp_path, echo=False)
     assert result["config"]["map"]["path"] == str(path)
-    assert result["success_rate"] > 0 and result["collision_rate"] == 0.0
+    # the replanner never collides with what it sees; on this maze it gets through or waits (98 / 100
+    # successes in results/movingai; here 3 of these 4 episodes, the fourth a timeout)
+    assert result["collision_rate"] == 0.0 and result["successes"] >= 3
+    assert result["successes"] + result["timeouts"] == 4
     rows = read_episodes_csv(tmp_path / "episodes.csv")
     assert all(r.optimal_length >= r.manhattan for r in rows)
 

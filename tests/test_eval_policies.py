@@ -147,7 +147,7 @@ def test_same_seed_same_episodes_for_every_policy(tmp_path):
     other = [
         (x.world, x.optimal_length, x.manhattan) for x in read_episodes_csv(tmp_path / "other/episodes.csv")
     ]
-    assert other != [w[2:] for w in worlds["astar"]] or other == []
+    assert len(other) == 12 and other != [w[2:] for w in worlds["astar"]]
 
 
 def test_random_policy_is_reproducible():
