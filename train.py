@@ -14,7 +14,7 @@ from hybridnav.training.sweep import register_resolvers
 
 register_resolvers()  # hydra.sweep.subdir uses ${hybridnav_job_dirname:...}
 
-EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
+EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143, "SIGUSR2": 140}  # 128 + the signal number
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)

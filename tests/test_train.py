@@ -192,6 +192,10 @@ def test_resume_continues_the_frame_counter(tmp_path):
     step_before = before["optimizer"]["state"][0]["step"].item()
     step_after = after["optimizer"]["state"][0]["step"].item()
     assert step_after == step_before + 2 * 4 * 2  # 2 batches x 4 epochs x 2 minibatches
+    # the resumed run has its own best.pt, loadable like any checkpoint, from this run's frames
+    best = load_checkpoint(second / "checkpoints" / "best.pt")
+    assert best["frames"] > before["frames"]
+    load_policy(second / "checkpoints" / "best.pt")
 
 
 def test_resume_with_a_different_model_or_fov_is_refused(tmp_path):
@@ -231,7 +235,12 @@ def test_bad_cli_values_fail_before_training(tmp_path):
     assert not (tmp_path / "r" / "checkpoints").exists()
 
 
-def test_sigint_writes_a_loadable_checkpoint(tmp_path):
+@pytest.mark.parametrize(
+    "sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGUSR2, 140)], ids=lambda x: str(x)
+)
+def test_a_stop_signal_writes_a_loadable_checkpoint(tmp_path, sig, code):
+    """Ctrl-C, a scheduler's SIGTERM and Slurm's pre-timeout SIGUSR2 each end the run after the batch
+    with a final, loadable last.pt and the conventional exit status."""
     run = tmp_path / "run"
     cmd = [
         sys.executable,
@@ -249,14 +258,14 @@ def test_sigint_writes_a_loadable_checkpoint(tmp_path):
             lines.append(line)
             if "frames 256/" in line or time.monotonic() > deadline:
                 break
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         rest, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     out = "".join(lines) + rest
-    assert proc.returncode == 130, out[-3000:]
-    assert "SIGINT" in out
+    assert proc.returncode == code, out[-3000:]
+    assert signal.Signals(sig).name in out
     ck = load_checkpoint(run / "checkpoints" / "last.pt")
     assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
     load_policy(run / "checkpoints" / "last.pt")

@@ -58,10 +58,15 @@ class TrainResult:
     stopped_by: str | None = None  #: "SIGINT" / "SIGTERM" when a signal ended the run early
 
 
-class StopRequest:
-    """SIGINT / SIGTERM set a flag; the loop checkpoints and stops after the current batch.
+#: Signals that end a run after the current batch, with a checkpoint: Ctrl-C, a scheduler's SIGTERM,
+#: and SIGUSR2, which Slurm sends ``signal_delay_s`` before the time limit (submitit's default).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
 
-    A second signal of either kind gets the default behaviour (immediate exit).
+
+class StopRequest:
+    """SIGINT / SIGTERM / SIGUSR2 set a flag; the loop checkpoints and stops after the current batch.
+
+    A second signal of any of them gets the previous behaviour (for SIGINT / SIGTERM an immediate exit).
     """
 
     def __init__(self) -> None:
@@ -70,7 +75,7 @@ class StopRequest:
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in STOP_SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
@@ -266,8 +271,10 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
         )
         if result.image is not None:
             monitor.image("eval/episode", result.image, frames)
-        if best is None or result.success_rate > best:
-            best = result.success_rate
+        # best.pt of *this* run dir: a resumed run writes its own at its first evaluation, then
+        # whenever the best over the whole run (the checkpoint's included) improves
+        if best is None or result.success_rate > best or not (ckpt_dir / "best.pt").exists():
+            best = result.success_rate if best is None else max(best, result.success_rate)
             save_checkpoint(ckpt_dir / "best.pt", payload())
 
     try:
