@@ -20,6 +20,12 @@ def compose_cfg(*overrides: str, config_name: str = "config"):
         return compose(config_name, overrides=list(overrides))
 
 
+def compose_eval(*overrides: str):
+    """The composed ``eval.py`` root config (``conf/eval.yaml``), progress bar off."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("eval", overrides=["eval.progress=false", *overrides])
+
+
 def settings(*overrides: str):
     return env_settings(compose_cfg(*overrides))
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
@@ -24,7 +23,7 @@ from hybridnav.training.checkpoint import load_policy
 from hybridnav.training.config import run_settings
 from hybridnav.worlds import Worlds, make_world
 
-from conftest import CONF, compose_cfg, settings
+from conftest import compose_cfg, compose_eval, settings
 
 MASKS = ("none", "static", "shield")
 # Crowded small worlds: many masked moves, many obstacles next to the robot.
@@ -336,11 +335,6 @@ def checkpoints(tmp_path_factory) -> dict[str, Path]:
         result = train(compose_cfg(*TRAIN_TINY, f"env.action_mask={mask}"), run)
         out[mask] = result.checkpoint
     return out
-
-
-def compose_eval(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("eval", overrides=["eval.progress=false", *overrides])
 
 
 def test_a_masked_checkpoint_loads_a_masked_greedy_policy(checkpoints):

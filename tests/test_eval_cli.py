@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from PIL import Image
 
 from hybridnav.evaluation import evaluate
@@ -16,14 +15,10 @@ from hybridnav.evaluation.metrics import read_episodes_csv
 from hybridnav.evaluation.report import main as report_main
 from hybridnav.evaluation.settings import merge_env_config
 
+from conftest import compose_eval
+
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 TINY_MAP = ("map.height=10", "map.width=10")
-
-
-def compose_eval(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("eval", overrides=["eval.progress=false", *overrides])
 
 
 def run_cli(script: str, *args: str) -> subprocess.CompletedProcess:

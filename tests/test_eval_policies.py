@@ -1,11 +1,8 @@
 """Classical policies on hand-built scenarios and on small seeded worlds."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict.nn import TensorDictModule
 
 from hybridnav.config import env_settings
@@ -23,12 +20,7 @@ from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
 from hybridnav.worlds import make_world
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
-
-
-def compose_eval(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("eval", overrides=["eval.progress=false", *overrides])
+from conftest import compose_eval
 
 
 # ---------------------------------------------------------------- hand-built scenarios

@@ -43,12 +43,7 @@ from hybridnav.planning import astar
 from hybridnav.training.checkpoint import save_checkpoint
 from hybridnav.worlds import Worlds, make_world
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
-
-
-def compose_eval(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("eval", overrides=["eval.progress=false", *overrides])
+from conftest import CONF, compose_eval
 
 
 def t(*rows) -> torch.Tensor:
