@@ -21,6 +21,8 @@ see is more than one cell away from every neighbour of the robot when ``S >= 5``
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 
@@ -28,6 +30,8 @@ import torch.nn.functional as F
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 IDLE = 4
 UNREACHABLE = 10_000  # distance of cells a search does not reach
+#: The experts by name: ``policy=<name>`` in eval.py, ``train.imitation=<name>`` in train.py.
+EXPERTS = ("reactive", "fov_replan")
 
 
 def _shift(x: torch.Tensor, dr: int, dc: int, fill: float | bool) -> torch.Tensor:
@@ -138,3 +142,20 @@ def fov_replan_actions(
     move_best = cand[:, :4].max(1)
     improve = (move_best.values > cand[:, IDLE]) & (move_best.values > -UNREACHABLE)
     return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))
+
+
+def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
+    """(N,) long actions of expert ``name`` (one of :data:`EXPERTS`) for a batched env's current state.
+
+    ``td`` is the env's latest output (its ``"observation"``); ``env`` is a
+    :class:`hybridnav.env.GridNavEnv` (read for ``moving_value``, ``window_guidance_index()`` and
+    ``progress``; duck-typed, so this module stays free of TorchRL).
+    """
+    obs = td.get("observation")
+    if name == "reactive":
+        return reactive_actions(obs, env.moving_value)
+    if name == "fov_replan":
+        view = obs[:, -2]
+        moving = view == env.moving_value
+        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
+    raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

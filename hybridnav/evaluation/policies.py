@@ -22,7 +22,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
-from hybridnav.experts import fov_replan_actions, reactive_actions
+from hybridnav.experts import expert_actions
 from hybridnav.planning.astar import astar
 
 CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
@@ -140,7 +140,7 @@ class ReactivePolicy(Policy):
     name = "reactive"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
-        return reactive_actions(td.get("observation"), env.moving_value)
+        return expert_actions(self.name, env, td)
 
 
 class FovReplanPolicy(Policy):
@@ -151,9 +151,7 @@ class FovReplanPolicy(Policy):
     name = "fov_replan"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
-        view = td.get("observation")[:, -2]
-        moving = view == env.moving_value
-        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
+        return expert_actions(self.name, env, td)
 
 
 class RandomPolicy(Policy):

@@ -15,7 +15,8 @@ from typing import Any
 import torch
 
 from hybridnav.config import WorldSettings, build_section, config_node, env_settings
-from hybridnav.training.imitation import EXPERTS, ImitationSettings
+from hybridnav.experts import EXPERTS
+from hybridnav.training.imitation import ImitationSettings
 
 PPO_NAMES = ("ppo", "ppo_paper")
 DQN_NAMES = ("dqn",)

@@ -20,17 +20,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
 
 from hybridnav.config import WorldSettings
 from hybridnav.env import GridNavEnv
-from hybridnav.experts import fov_replan_actions, reactive_actions
+from hybridnav.experts import EXPERTS, expert_actions
 
 log = logging.getLogger("hybridnav.train")
 
-#: Experts ``train.imitation`` may name.
-EXPERTS = ("reactive", "fov_replan")
 #: Added to the run's seed for the imitation worlds (disjoint from training and eval worlds).
 IMITATION_SEED_OFFSET = 20_000
 
@@ -47,18 +44,6 @@ class ImitationSettings:
     num_envs: int = 256  #: envs stepped together while collecting
     critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
     dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)
-
-
-def expert_actions(name: str, env: GridNavEnv, td: TensorDictBase) -> torch.Tensor:
-    """(N,) long actions of expert ``name`` for the env's current state (``td``: its latest output)."""
-    obs = td.get("observation")
-    if name == "reactive":
-        return reactive_actions(obs, env.moving_value)
-    if name == "fov_replan":
-        view = obs[:, -2]
-        moving = view == env.moving_value
-        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
-    raise ValueError(f"config key 'train.imitation' must be null or one of {list(EXPERTS)}, got {name!r}")
 
 
 def _masked_logits(net: nn.Module, obs: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
