@@ -36,6 +36,14 @@ import torch
 from hybridnav.config import RewardSettings
 
 
+def _terminal_and_collision(
+    reward: torch.Tensor, at_goal: torch.Tensor, collision: torch.Tensor, rewards: RewardSettings
+) -> torch.Tensor:
+    """``reward`` (N,) with r_terminal on the goal and r_collision on a collision (which wins)."""
+    reward = torch.where(at_goal, torch.full_like(reward, rewards.r_terminal), reward)
+    return torch.where(collision, torch.full_like(reward, rewards.r_collision), reward)
+
+
 def guidance_reward(
     prev_index: torch.Tensor,
     new_index: torch.Tensor,
@@ -63,9 +71,7 @@ def guidance_reward(
         n_e = (new_index - progress).to(torch.float32)
         reward = torch.where(along, torch.full_like(reward, rewards.r2), reward)
         reward = torch.where(rejoin, rewards.r1 + n_e * rewards.r3, reward)
-    reward = torch.where(at_goal, torch.full_like(reward, rewards.r_terminal), reward)
-    reward = torch.where(collision, torch.full_like(reward, rewards.r_collision), reward)
-    return reward, new_progress
+    return _terminal_and_collision(reward, at_goal, collision, rewards), new_progress
 
 
 def descent_reward(
@@ -89,6 +95,4 @@ def descent_reward(
     reward = torch.full(best_dist.shape, rewards.r1, dtype=torch.float32, device=best_dist.device)
     if pay_guidance:
         reward = torch.where(closer, torch.full_like(reward, rewards.r2), reward)
-    reward = torch.where(at_goal, torch.full_like(reward, rewards.r_terminal), reward)
-    reward = torch.where(collision, torch.full_like(reward, rewards.r_collision), reward)
-    return reward, new_best
+    return _terminal_and_collision(reward, at_goal, collision, rewards), new_best
