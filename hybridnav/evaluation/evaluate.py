@@ -42,7 +42,12 @@ from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
 from hybridnav.models import action_spec, ppo_actor, uses_action_mask
 from hybridnav.rendering import save_episode
-from hybridnav.training.checkpoint import load_checkpoint, load_policy, network_from_checkpoint
+from hybridnav.training.checkpoint import (
+    IMPLICIT_DEFAULTS,
+    load_checkpoint,
+    load_policy,
+    network_from_checkpoint,
+)
 
 # Which checkpoint algorithms each learned policy name accepts.
 POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
@@ -168,22 +173,16 @@ def _evaluate(
                 f"evaluate on worlds the model has not trained on"
             )
         resolved = merge_env_config(composed, stored, overrides)
-        trained_mask = (stored.get("env") or {}).get("action_mask", "none")
-        eval_mask = (resolved.get("env") or {}).get("action_mask", "none")
-        if eval_mask != trained_mask:  # the actor reads "action_mask" exactly when it was trained with one
-            raise ValueError(
-                f"config key 'env.action_mask' is {eval_mask!r} but {checkpoint} was trained with "
-                f"env.action_mask={trained_mask!r}; evaluate it with env.action_mask={trained_mask}"
-            )
-        # What the observation means must match training too (same shape, other meaning otherwise).
-        for key, default in (("fov.moving_value", -1.0), ("guidance.replan", False)):
+        # What the model's inputs mean must match training: the actor reads "action_mask" exactly when
+        # it was trained with one, and the observation has the same shape but another meaning otherwise.
+        for key in ("env.action_mask", "fov.moving_value", "guidance.replan"):
             group, name = key.split(".")
-            then = (stored.get(group) or {}).get(name, default)
-            now = (resolved.get(group) or {}).get(name, default)
+            then = (stored.get(group) or {}).get(name, IMPLICIT_DEFAULTS[key])
+            now = (resolved.get(group) or {}).get(name, IMPLICIT_DEFAULTS[key])
             if then != now:
                 raise ValueError(
                     f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
-                    f"the observation would not mean what the model learnt; evaluate it with {key}={then}"
+                    f"the model's inputs would not mean what it learnt; evaluate it with {key}={then}"
                 )
     else:
         policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed

@@ -17,9 +17,7 @@ Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing tha
 from __future__ import annotations
 
 import os
-import pickle
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +27,15 @@ from tensordict.nn import TensorDictModule
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 
 FORMAT_VERSION = 1
+# Config keys added after checkpoints were first written, with the value an older checkpoint (which
+# lacks the key) implicitly used. Resume and evaluation compare a stored config through these.
+IMPLICIT_DEFAULTS = {
+    "env.action_mask": "none",
+    "guidance.replan": False,
+    "fov.moving_value": -1.0,
+    "algo.anneal_lr": False,
+    "algo.ortho_init": False,
+}
 ALGOS = ("ppo", "ppo_paper", "dqn")
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
 
@@ -66,12 +73,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise FileNotFoundError(f"checkpoint file not found: {path}")
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
-    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as err:
+    except Exception as err:  # any failure to parse (UnpicklingError, BadZipFile, KeyError on text, ...)
         # torch's own text for a non-checkpoint advises weights_only=False: wrong for an untrusted file
-        raise ValueError(
-            f"checkpoint file {path} is truncated or not a hybridnav checkpoint ({type(err).__name__})"
-        ) from err
-    except Exception as err:  # any other failure to parse the file (e.g. KeyError on a text file)
         raise ValueError(
             f"checkpoint file {path} is truncated or not a hybridnav checkpoint ({type(err).__name__})"
         ) from err

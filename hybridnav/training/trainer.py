@@ -25,7 +25,12 @@ from hybridnav.env import GridNavEnv
 from hybridnav.models import action_spec
 from hybridnav.training import imitation
 from hybridnav.training.algorithms import build_algorithm
-from hybridnav.training.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
+from hybridnav.training.checkpoint import (
+    FORMAT_VERSION,
+    IMPLICIT_DEFAULTS,
+    load_checkpoint,
+    save_checkpoint,
+)
 from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.evaluate import GreedyEvaluator
 from hybridnav.training.metrics import EpisodeTracker
@@ -37,15 +42,6 @@ log = logging.getLogger("hybridnav.train")
 
 # Config nodes that may change when resuming (budget, cadence, device, logging); all else must match.
 RESUMABLE_NODES = ("train", "logger", "imitation")  # imitation runs before PPO only, never on resume
-# Keys added after checkpoints were first written, with the value an older checkpoint implicitly used:
-# a checkpoint without the key resumes when the config keeps that value.
-IMPLICIT_DEFAULTS = {
-    "env.action_mask": "none",
-    "guidance.replan": False,
-    "fov.moving_value": -1.0,
-    "algo.anneal_lr": False,
-    "algo.ortho_init": False,
-}
 
 
 @dataclass
@@ -237,7 +233,8 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     monitor = Monitor(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
     monitor.log_config(config, ("eval/success_rate", "train/success_rate"))
     warmup_batches = 0
-    if t.imitation is not None and resume is None:
+    warm_start = t.imitation is not None and resume is None
+    if warm_start:
         # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
         tick = time.perf_counter()
         imitation.warm_start(
@@ -283,7 +280,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                 "training %s for %d frames (%d batches of %d) on %s, run dir %s",
                 settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
             )  # fmt: skip
-            if warmup_batches or (t.imitation is not None and resume is None):
+            if warm_start:
                 evaluate()  # the warm-started policy, at frame 0
             tick = time.perf_counter()
             iterator = iter(collector)
