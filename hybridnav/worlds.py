@@ -10,13 +10,24 @@ All draws use the ``torch.Generator`` passed in; nothing touches global RNG stat
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
+from numba import njit
 
+from hybridnav.maps.random import random_maps, random_maps_torch
 from hybridnav.planning.astar import astar
 from hybridnav.planning.batched import PackedGrids, distance_field, shortest_paths_packed
+from hybridnav.planning.grid_search import (
+    astar_padded,
+    bfs_distances_padded,
+    descend,
+    mark_grid,
+    pad_grid,
+    padded_rows,
+)
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -79,19 +90,6 @@ class Worlds:
         )
 
 
-def random_maps(
-    count: int, height: int, width: int, density: float, generator: torch.Generator, device: torch.device
-) -> torch.Tensor:
-    """(count, H, W) bool maps with exactly round(density * H * W) blocked cells each."""
-    n_cells = height * width
-    n_blocked = int(round(density * n_cells))
-    keys = torch.rand(count, n_cells, generator=generator, device=device)
-    blocked = torch.zeros(count, n_cells, dtype=torch.bool, device=device)
-    if n_blocked:
-        blocked.scatter_(1, keys.topk(n_blocked, dim=1).indices, True)
-    return blocked.view(count, height, width)
-
-
 def _sample_cells(allowed: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:
     """k distinct uniformly drawn cells (M, k) from each row of ``allowed`` (M, C) bool."""
     keys = torch.rand(allowed.shape, generator=generator, device=allowed.device)
@@ -142,7 +140,7 @@ def _paths_chunked(
     return out_paths, out_moves
 
 
-def generate_worlds(
+def _generate_worlds_torch(
     count: int,
     num_obstacles: int,
     generator: torch.Generator,
@@ -181,7 +179,7 @@ def generate_worlds(
         if fixed_map is not None:
             maps = fixed.expand(n, height, width)
         else:
-            maps = random_maps(n, height, width, density, generator, device)
+            maps = random_maps_torch(n, height, width, density, generator, device)
         free = ~maps
         if not bool(free.view(n, -1).any(1).all()):
             raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
@@ -231,6 +229,250 @@ def generate_worlds(
         routes=routes,
         route_len=route_len,
         goal_dist=goal_dist,
+    )
+
+
+# ---------------------------------------------------------------------------- compiled generator
+@njit(cache=True, nogil=True)
+def _goals_and_fields(blocked, u_goal, h, w, goal, dist, comp, lo, hi):
+    """Worlds lo..hi: the goal (the ``int(u * free)``-th free cell), its distance field and the size
+    of its connected component."""
+    c = h * w
+    queue = np.empty(c + 4, np.int32)
+    level = np.zeros(c + 2, np.int32)
+    padded = np.empty((h + 2) * (w + 2), np.uint8)
+    pdist = np.empty((h + 2) * (w + 2), np.uint8)
+    pd = np.empty((h + 2) * (w + 2), np.int32)
+    free = np.empty(c + 1, np.int32)
+    for i in range(lo, hi):
+        n = 0
+        for j in range(c):  # the free cells, branch-free
+            free[n] = j
+            n += not blocked[i, j]
+        goal[i] = free[min(int(u_goal[i] * n), n - 1)]
+        pad_grid(blocked[i], h, w, padded)
+        comp[i] = bfs_distances_padded(padded, h, w, goal[i], dist[i], pdist, queue, level, pd)
+
+
+@njit(cache=True, nogil=True)
+def _place(dist, goal, u_cells, cells, lo, hi):
+    """Worlds lo..hi: distinct cells of the goal's component (goal excluded), a partial Fisher-Yates
+    shuffle driven by ``u_cells``: robot start, obstacle starts, obstacle goals."""
+    c = dist.shape[1]
+    k = u_cells.shape[1]
+    pool = np.empty(c + 1, np.int32)
+    for i in range(lo, hi):
+        n = 0
+        for j in range(c):  # reachable cells but the goal itself, branch-free
+            pool[n] = j
+            n += dist[i, j] > 0
+        for j in range(k):
+            pick = min(j + int(u_cells[i, j] * (n - j)), n - 1)
+            cell = pool[pick]
+            pool[pick] = pool[j]
+            pool[j] = cell
+            cells[i, j] = cell
+
+
+@njit(cache=True, nogil=True)
+def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, offset, route_len, lo, hi):
+    """Worlds lo..hi: the guidance (descent on the goal's field from the start, padded with the goal)
+    and each obstacle's A* route, written at ``offset[i]`` of the flat ``routes``."""
+    c = (h + 2) * (w + 2)
+    k = ob_start.shape[1]
+    padded = np.empty(c, np.uint8)
+    mark = np.empty(c, np.int32)
+    g = np.zeros(c, np.int32)
+    parent = np.zeros(c, np.int32)
+    stack = np.empty(8 * c, np.int32)
+    for i in range(lo, hi):
+        n = descend(dist[i], h, w, start[i], path[i])
+        for j in range(n, path.shape[1]):
+            path[i, j] = path[i, n - 1]
+        pos = offset[i]
+        if k:
+            pad_grid(blocked[i], h, w, padded)
+            mark_grid(padded, mark)
+        for o in range(k):
+            route_len[i, o] = astar_padded(
+                mark, rowof, h, w, ob_start[i, o], ob_goal[i, o], o, g, parent, stack, routes[pos:]
+            )
+            pos += route_len[i, o]
+
+
+@njit(cache=True, nogil=True)
+def _pad_routes(flat, offset, route_len, out, lo, hi):
+    """Copy the flat routes of worlds lo..hi into ``out`` (P, K, R), padded with each last cell."""
+    k, r = out.shape[1], out.shape[2]
+    for i in range(lo, hi):
+        pos = offset[i]
+        for o in range(k):
+            n = route_len[i, o]
+            for j in range(r):
+                out[i, o, j] = flat[pos + min(j, n - 1)]
+            pos += n
+
+
+def _split(kernel, n: int, workers: int, *args) -> None:
+    """Run ``kernel(*args, lo, hi)`` over ``n`` worlds in ``workers`` threads (the kernels drop the GIL)."""
+    if workers <= 1 or n < 2 * workers:
+        kernel(*args, 0, n)
+        return
+    bounds = np.linspace(0, n, workers + 1).astype(np.int64)
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hybridnav-gen") as pool:
+        jobs = [
+            pool.submit(kernel, *args, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
+        for job in jobs:
+            job.result()
+
+
+def _uniform(generator: torch.Generator, *shape: int) -> np.ndarray:
+    return torch.rand(*shape, generator=generator, dtype=torch.float64, device=generator.device).cpu().numpy()
+
+
+def _too_small(num_obstacles: int, need: int, height: int, width: int, density: float) -> ValueError:
+    return ValueError(
+        f"cannot place start, goal and {num_obstacles} moving obstacles: after {MAX_ATTEMPTS} draws the "
+        f"map (H={height}, W={width}, static density={density}) still has no connected free area of "
+        f"{need} cells; lower map.static_density or env.dynamic_density, or use a larger map"
+    )
+
+
+def generate_worlds(
+    count: int,
+    num_obstacles: int,
+    generator: torch.Generator,
+    *,
+    height: int | None = None,
+    width: int | None = None,
+    density: float = 0.0,
+    fixed_map: np.ndarray | torch.Tensor | None = None,
+    device: torch.device | str = "cpu",
+    backend: str = "numba",
+    workers: int = 1,
+) -> Worlds:
+    """Generate ``count`` solvable worlds.
+
+    Either a fixed map (``fixed_map``, bool (H, W), True = blocked) shared by all worlds, or a new
+    random map per world (``height``, ``width``, ``density``; :mod:`hybridnav.maps.random`). The goal
+    is drawn uniformly among free cells; start and the obstacles' starts and goals are distinct free
+    cells drawn uniformly from the goal's connected component, so every route exists. A draw whose
+    component is too small is redrawn (new map for random maps, new goal for a fixed map); after
+    ``MAX_ATTEMPTS`` rounds a ``ValueError`` explains that the map cannot hold the robot and its
+    obstacles.
+
+    The guidance P_g is the shortest path read off the goal's distance field from the start (first
+    neighbour one move closer, in the order up, down, left, right); each obstacle's route is an A*
+    shortest path from its start to its goal.
+
+    Args:
+        backend: ``numba`` (default): compiled single-grid searches on the CPU
+            (:mod:`hybridnav.planning.grid_search`), the result moved to ``device``; ``torch``: the
+            batched bit-packed BFS planner (:mod:`hybridnav.planning.batched`) on ``device``, for
+            CUDA. Both give valid worlds of the same distribution; the seeded streams differ.
+        workers: threads the numba backend splits the worlds over (the searches release the GIL).
+    """
+    if backend == "torch":
+        return _generate_worlds_torch(
+            count,
+            num_obstacles,
+            generator,
+            height=height,
+            width=width,
+            density=density,
+            fixed_map=fixed_map,
+            device=device,
+        )
+    if backend != "numba":
+        raise ValueError(f"generate_worlds: backend must be 'numba' or 'torch', got {backend!r}")
+    device = torch.device(device)
+    if fixed_map is not None:
+        fixed = np.ascontiguousarray(torch.as_tensor(np.asarray(fixed_map)).cpu().numpy(), dtype=np.bool_)
+        height, width = fixed.shape
+    if height is None or width is None:
+        raise ValueError("generate_worlds needs height and width, or a fixed_map")
+    n_cells = height * width
+    k = num_obstacles
+    need = 2 + 2 * k  # goal, start, obstacle starts and goals, all distinct
+    ddtype = np.int16 if dist_dtype(height, width) == torch.int16 else np.int32
+
+    blocked = np.zeros((count, n_cells), dtype=np.bool_)
+    goal = np.zeros(count, dtype=np.int64)
+    dist = np.zeros((count, n_cells), dtype=ddtype)
+    comp = np.zeros(count, dtype=np.int64)
+    todo = np.arange(count)
+    for _attempt in range(MAX_ATTEMPTS):
+        n = todo.size
+        if fixed_map is not None:
+            maps = np.broadcast_to(fixed.reshape(1, -1), (n, n_cells)).copy()
+        else:
+            maps = random_maps(n, height, width, density, generator).reshape(n, n_cells)
+        if not maps.size or (n and bool(maps.all(1).any())):
+            raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
+        g, d, sizes = np.zeros(n, np.int64), np.empty((n, n_cells), ddtype), np.zeros(n, np.int64)
+        _split(
+            _goals_and_fields,
+            n,
+            workers,
+            maps,
+            _uniform(generator, n),
+            height,
+            width,
+            g,
+            d,
+            sizes,
+        )
+        blocked[todo], goal[todo], dist[todo], comp[todo] = maps, g, d, sizes
+        todo = todo[sizes < need]
+        if todo.size == 0:
+            break
+    else:
+        raise _too_small(k, need, height, width, density)
+
+    cells = np.empty((count, need - 1), dtype=np.int64)
+    _split(_place, count, workers, dist, goal, _uniform(generator, count, need - 1), cells)
+    start, ob_start, ob_goal = cells[:, 0], cells[:, 1 : 1 + k], cells[:, 1 + k :]
+    rows = np.arange(count)
+    path_len = dist[rows, start].astype(np.int64)
+    # Routes are at most as long as the detour through the robot's goal: a bound known before searching.
+    bound = (dist[rows[:, None], ob_start].astype(np.int64) + dist[rows[:, None], ob_goal] + 1).sum(1)
+    offset = np.zeros(count, dtype=np.int64)
+    np.cumsum(bound[:-1], out=offset[1:])
+    flat = np.empty(int(bound.sum()) + 1, dtype=np.int64)
+    path = np.empty((count, int(path_len.max()) + 1), dtype=np.int64)
+    route_len = np.zeros((count, k), dtype=np.int64)
+    args = (
+        blocked,
+        dist,
+        height,
+        width,
+        padded_rows(height, width),
+        start,
+        ob_start,
+        ob_goal,
+        path,
+        flat,
+        offset,
+        route_len,
+    )
+    _split(_plan, count, workers, *args)
+    routes = np.empty((count, k, int(route_len.max()) if k else 2), dtype=np.int64)
+    if k:
+        _split(_pad_routes, count, workers, flat, offset, route_len, routes)
+
+    def t(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(x).to(device)
+
+    return Worlds(
+        blocked=t(blocked.reshape(count, height, width)),
+        start=t(start.copy()),
+        goal=t(goal),
+        path=t(path),
+        path_len=t(path_len),
+        routes=t(routes),
+        route_len=t(route_len),
+        goal_dist=t(dist.reshape(count, height, width)),
     )
 
 

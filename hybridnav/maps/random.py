@@ -1,0 +1,67 @@
+"""Random maps: H x W grids with exactly ``round(density * H * W)`` blocked cells, drawn uniformly.
+
+Two samplers with the same distribution (every set of that many cells equally likely), drawing from
+the ``torch.Generator`` they are given and nothing else:
+
+* :func:`random_maps` (default, CPU): a partial Fisher-Yates shuffle per map, compiled with numba,
+  consuming ``round(density * H * W)`` float64 uniforms per map;
+* :func:`random_maps_torch`: one uniform key per cell and ``topk``, all maps at once on the
+  generator's device (CPU or CUDA), for the batched torch planner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+
+def num_blocked(height: int, width: int, density: float) -> int:
+    """Blocked cells of an H x W random map of static density ``density``."""
+    return int(round(density * height * width))
+
+
+@njit(cache=True, nogil=True)
+def _fisher_yates_block(u, out):
+    """Block ``u.shape[1]`` distinct cells of each row of ``out`` (M, C) bool (all False on entry):
+    row i's cells are the first picks of a Fisher-Yates shuffle driven by the uniforms ``u[i]``."""
+    m, c = out.shape
+    k = u.shape[1]
+    perm = np.empty(c, np.int32)
+    for i in range(m):
+        for j in range(c):
+            perm[j] = j
+        for j in range(k):
+            pick = j + int(u[i, j] * (c - j))
+            if pick >= c:  # u < 1, but guard the float product
+                pick = c - 1
+            cell = perm[pick]
+            perm[pick] = perm[j]
+            perm[j] = cell
+            out[i, cell] = True
+
+
+def random_maps(
+    count: int, height: int, width: int, density: float, generator: torch.Generator
+) -> np.ndarray:
+    """(count, H, W) bool numpy maps, True = blocked, with exactly ``num_blocked`` blocked cells each."""
+    k = num_blocked(height, width, density)
+    out = np.zeros((count, height * width), dtype=np.bool_)
+    if k:
+        u = torch.rand(count, k, generator=generator, dtype=torch.float64, device=generator.device)
+        _fisher_yates_block(u.cpu().numpy(), out)
+    return out.reshape(count, height, width)
+
+
+def random_maps_torch(
+    count: int, height: int, width: int, density: float, generator: torch.Generator, device: torch.device
+) -> torch.Tensor:
+    """(count, H, W) bool maps on ``device`` with exactly ``num_blocked`` blocked cells each (topk of
+    uniform keys)."""
+    n_cells = height * width
+    k = num_blocked(height, width, density)
+    keys = torch.rand(count, n_cells, generator=generator, device=device)
+    blocked = torch.zeros(count, n_cells, dtype=torch.bool, device=device)
+    if k:
+        blocked.scatter_(1, keys.topk(k, dim=1).indices, True)
+    return blocked.view(count, height, width)
