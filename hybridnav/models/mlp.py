@@ -33,3 +33,28 @@ class MLP(nn.Module):
         # obs: (*B, 2*N_t, S, S) float -> (*B, out_features)
         x = obs.reshape(*obs.shape[: obs.dim() - len(self.obs_shape)], self.in_features)
         return self.out(torch.relu(self.hidden(x)))
+
+
+class MLPHead(nn.Module):
+    """The part of an :class:`MLP` after its first layer, ``ReLU -> Linear(hidden, out)``, sharing the
+    MLP's output layer: it maps the first layer's output to the MLP's output."""
+
+    def __init__(self, mlp: MLP):
+        super().__init__()
+        self.out = mlp.out
+
+    def forward(self, hidden: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.relu(hidden))
+
+
+def fused_first_layers(nets: Sequence[MLP], obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The first-layer outputs of several MLPs on the same observations, as one matmul.
+
+    The layers' weights and biases are concatenated (with gradients flowing back to each), so the result
+    is the same as ``net.hidden(flat_obs)`` for each net, in one ``(B, in) @ (in, sum of hidden)`` product
+    instead of one per net.
+    """
+    x = obs.reshape(*obs.shape[: obs.dim() - len(nets[0].obs_shape)], nets[0].in_features)
+    weight = torch.cat([n.hidden.weight for n in nets])
+    bias = torch.cat([n.hidden.bias for n in nets])
+    return torch.nn.functional.linear(x, weight, bias).split([n.hidden.out_features for n in nets], dim=-1)

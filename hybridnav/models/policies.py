@@ -37,13 +37,16 @@ class Argmax(nn.Module):
         return scores.argmax(-1)
 
 
-def ppo_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False) -> ProbabilisticActor:
+def ppo_actor(
+    net: nn.Module, action_spec: TensorSpec, action_mask: bool = False, in_key: str = OBS_KEY
+) -> ProbabilisticActor:
     """Stochastic PPO actor: ``net`` gives logits (B, 5), a categorical samples ``"action"`` (B,).
 
     With ``action_mask`` the distribution is ``MaskedCategorical(logits, mask=td["action_mask"])``:
-    masked actions have probability 0 (log-prob -inf) and are never sampled.
+    masked actions have probability 0 (log-prob -inf) and are never sampled. ``in_key`` is what ``net``
+    reads (the observation, or a precomputed hidden layer for the PPO loss's fused first layers).
     """
-    logits = TensorDictModule(net, in_keys=[OBS_KEY], out_keys=["logits"])
+    logits = TensorDictModule(net, in_keys=[in_key], out_keys=["logits"])
     if action_mask:
         in_keys: list[str] | dict[str, str] = {"logits": "logits", "mask": MASK_KEY}
         distribution: type = MaskedCategorical
@@ -59,9 +62,9 @@ def ppo_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False
     )
 
 
-def ppo_critic(net: nn.Module) -> ValueOperator:
-    """State value ``"state_value"`` (B, 1) from ``net`` with one output."""
-    return ValueOperator(net, in_keys=[OBS_KEY])
+def ppo_critic(net: nn.Module, in_key: str = OBS_KEY) -> ValueOperator:
+    """State value ``"state_value"`` (B, 1) from ``net`` with one output, reading ``in_key``."""
+    return ValueOperator(net, in_keys=[in_key])
 
 
 def q_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False) -> QValueActor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -12,8 +13,9 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
+from hybridnav.models.mlp import MLP, MLPHead, fused_first_layers
 from hybridnav.training.config import ModelSettings, PPOSettings
-from hybridnav.training.optim import check_finite, guarded_step, make_optimizer
+from hybridnav.training.optim import check_finite, deferred_step, make_optimizer, raise_if_bad
 
 # ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
 LOSS_TERMS = {
@@ -26,6 +28,8 @@ LOSS_TERMS = {
 LOSS_KEYS = (
     "observation", "action", "action_log_prob", "advantage", "value_target", "state_value", "action_mask",
 )  # fmt: skip
+PRECISIONS = ("fp32", "bf16")  # train.precision: the loss's forward pass in float32 or bf16 autocast
+HIDDEN_KEYS = ("hidden_actor", "hidden_critic")  # the fused first layers' outputs, read by the loss
 DIAGNOSTICS = {
     "entropy": "train/entropy",
     "clip_fraction": "train/clip_fraction",
@@ -50,6 +54,12 @@ class PPO:
     runs ``epochs`` passes of ``frames_per_batch / minibatch_size`` minibatches drawn without
     replacement. With ``action_mask`` (the env outputs ``"action_mask"``) the actor samples from a
     ``MaskedCategorical`` and the loss recomputes log-probs and entropy over the allowed actions.
+
+    With MLPs and ``fuse`` (default) the actor's and critic's first layers run as one matmul per
+    minibatch (:func:`~hybridnav.models.mlp.fused_first_layers`); the loss and gradients are those of
+    the separate networks. Steps are guarded without a host synchronisation per minibatch
+    (:func:`~hybridnav.training.optim.deferred_step`): a non-finite loss or gradient is raised once, at
+    the end of the update, and never reaches the parameters.
     """
 
     def __init__(
@@ -61,7 +71,14 @@ class PPO:
         frames_per_batch: int,
         device: torch.device,
         action_mask: bool = False,
+        fuse: bool = True,
+        precision: str = "fp32",
     ):
+        if precision not in PRECISIONS:
+            raise ValueError(
+                f"config key 'train.precision' must be one of {list(PRECISIONS)}, got {precision!r}"
+            )
+        self.precision = precision
         self.settings = s = settings
         self.name = s.name
         self.device = device
@@ -73,10 +90,20 @@ class PPO:
             orthogonal_init(self.critic_net, last_gain=1.0)
         self.policy = ppo_actor(self.actor_net, action_spec, action_mask)  # the collector's (sampling) policy
         self.critic = ppo_critic(self.critic_net)
-        self.advantage = GAE(gamma=s.gamma, lmbda=s.gae_lambda, value_network=self.critic, average_gae=False)
+        # GAE reads "state_value" and ("next", "state_value"), which update() writes with two plain critic
+        # calls (no stacked copy of observations and next observations)
+        self.advantage = GAE(gamma=s.gamma, lmbda=s.gae_lambda, value_network=None, average_gae=False)
+        # MLPs: the loss runs both first layers as one matmul on each minibatch and its actor and critic
+        # start from those hidden layers (same parameters, same maths, one (B, in) @ (in, 2 * hidden)).
+        self.fused = fuse and isinstance(self.actor_net, MLP) and isinstance(self.critic_net, MLP)
+        if self.fused:
+            loss_actor = ppo_actor(MLPHead(self.actor_net), action_spec, action_mask, in_key=HIDDEN_KEYS[0])
+            loss_critic = ppo_critic(MLPHead(self.critic_net), in_key=HIDDEN_KEYS[1])
+        else:
+            loss_actor, loss_critic = self.policy, self.critic
         self.loss = ClipPPOLoss(
-            self.policy,
-            self.critic,
+            loss_actor,
+            loss_critic,
             clip_epsilon=s.clip_epsilon,
             entropy_bonus=s.entropy_coef > 0,
             entropy_coeff=s.entropy_coef,
@@ -90,8 +117,15 @@ class PPO:
             batch_size=s.minibatch_size,
         )
         self.minibatches = frames_per_batch // s.minibatch_size
-        self.params = list(self.loss.parameters())
+        self.params = [*self.actor_net.parameters(), *self.critic_net.parameters()]
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
+
+    def _autocast(self):
+        """bf16 autocast for the loss's forward pass with ``train.precision=bf16`` (weights, gradients and
+        optimizer state stay fp32); a no-op for fp32."""
+        if self.precision == "bf16":
+            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
 
     def greedy(self):
         """Argmax-of-logits policy sharing the actor's weights (over allowed actions when masked)."""
@@ -106,23 +140,34 @@ class PPO:
         batch = batch.exclude("logits").copy()  # shallow: the caller's batch is left as it was
         batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
         with torch.no_grad():
+            batch.set("state_value", self.critic_net(batch.get("observation")))
+            batch.set(("next", "state_value"), self.critic_net(batch.get(("next", "observation"))))
             self.advantage(batch)
         self.buffer.empty()
         self.buffer.extend(batch.select(*LOSS_KEYS, strict=False).reshape(-1))
         sums: dict[str, torch.Tensor] = {}
+        flags: list[torch.Tensor] = []  # per-step finiteness, checked once after the update (no sync)
+        stepped: dict[str, list[torch.Tensor]] = {}
         steps = 0
         for _ in range(s.epochs):
             for _ in range(self.minibatches):
                 mb = self.buffer.sample()
-                out = self.loss(mb)
+                with self._autocast():
+                    if self.fused:
+                        hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
+                        mb.update(dict(zip(HIDDEN_KEYS, hidden, strict=True)))
+                    out = self.loss(mb)
                 terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
                 step_terms = terms if train_actor else {"loss_critic": terms["loss_critic"]}
-                guarded_step(self.optimizer, step_terms, self.params, s.max_grad_norm)
+                flags.append(deferred_step(self.optimizer, step_terms, self.params, s.max_grad_norm))
+                for k, v in step_terms.items():
+                    stepped.setdefault(k, []).append(v.detach())
                 for k in (*LOSS_TERMS, *DIAGNOSTICS):
                     if k in out.keys():
                         v = out[k].detach().float().mean()
                         sums[k] = sums[k] + v if k in sums else v
                 steps += 1
+        raise_if_bad(flags, stepped)
         means = {k: v / steps for k, v in sums.items()}
         check_finite({k: v for k, v in means.items() if k in LOSS_TERMS}, [self.actor_net, self.critic_net])
         names = {**LOSS_TERMS, **DIAGNOSTICS}

@@ -1,0 +1,49 @@
+"""PPO's fused first layers change the cost of an update, not its result."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from conftest import compose_cfg
+from torchrl.collectors import Collector
+
+from hybridnav.env import make_env
+from hybridnav.models import action_spec
+from hybridnav.training.config import run_settings
+from hybridnav.training.ppo import PPO
+
+
+def _ppo(s, fuse):
+    torch.manual_seed(3)
+    return PPO(s.algo, s.model, (6, 15, 15), action_spec(), 256, torch.device("cpu"), fuse=fuse)
+
+
+def test_fused_first_layers_give_the_separate_networks_update():
+    cfg = compose_cfg("env=dynamic", "map.pool_size=16", "train.num_envs=16", "algo.minibatch_size=64")
+    s = run_settings(cfg)
+    fused, plain = _ppo(s, True), _ppo(s, False)
+    assert fused.fused and not plain.fused
+    for a, b in zip(fused.params, plain.params, strict=True):
+        assert torch.equal(a, b)  # same initialisation
+    env = make_env(cfg, num_envs=16)
+    batch = next(
+        iter(
+            Collector(
+                env,
+                fused.policy,
+                frames_per_batch=256,
+                total_frames=256,
+                auto_register_policy_transforms=False,
+            )
+        )
+    )
+    logs = []
+    for algo in (fused, plain):
+        torch.manual_seed(11)  # the same minibatches
+        logs.append(algo.update(copy.deepcopy(batch)))
+    for a, b in zip(fused.params, plain.params, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert not torch.equal(fused.params[0], _ppo(s, True).params[0])  # the update did move the weights
+    for key, value in logs[1].items():
+        assert abs(logs[0][key] - value) <= 1e-4 * max(1.0, abs(value)), key
