@@ -83,6 +83,53 @@ def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threa
     }
 
 
+GEN_CASES = {  # name: (map, K moving obstacles = round(0.01 * H * W)), at the paper's densities
+    "random 50x50": ("random", 50, 25),
+    "random 100x100": ("random", 100, 100),
+    "movingai 256x256": ("tiled", 256, 655),
+}
+
+
+def measure_generation(case: str, backend: str, count: int) -> dict:
+    """CPU ms per world (one thread) of generating ``count`` worlds of ``case`` with ``backend``."""
+    import numpy as np
+    import torch
+
+    from hybridnav.maps import load_movingai
+    from hybridnav.worlds import generate_worlds
+
+    torch.set_num_threads(1)
+    kind, size, k = GEN_CASES[case]
+    kwargs: dict = {"height": size, "width": size, "density": 0.2}
+    if kind == "tiled":  # no 256x256 MovingAI map ships with the repo: a real 64x64 one tiled 4 x 4
+        tile = load_movingai(ROOT / "data" / "movingai" / "random-64-64-20.map")
+        kwargs = {"fixed_map": np.tile(tile, (4, 4))}
+    gen = torch.Generator().manual_seed(0)
+    generate_worlds(4, k, gen, backend=backend, **kwargs)  # compile / warm up
+    t0, c0 = time.perf_counter(), time.process_time()
+    generate_worlds(count, k, gen, backend=backend, **kwargs)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"case": case, "backend": backend, "worlds": count, "cpu_ms_per_world": cpu / count * 1e3,
+            "wall_ms_per_world": wall / count * 1e3}  # fmt: skip
+
+
+def generation_table(args: argparse.Namespace) -> list[dict]:
+    rows = []
+    for case in GEN_CASES:
+        count = 1024 if "50x50" in case else (256 if "100" in case else 16)
+        pair = {b: run_child(f"gen:{case}:{b}:{count}", args) for b in ("numba", "torch")}
+        pair["numba"]["speedup_vs_torch"] = (
+            pair["torch"]["cpu_ms_per_world"] / pair["numba"]["cpu_ms_per_world"]
+        )
+        rows += [pair["numba"], pair["torch"]]
+        print(
+            f"{case:18s} numba {pair['numba']['cpu_ms_per_world']:.3f} ms/world, batched torch "
+            f"{pair['torch']['cpu_ms_per_world']:.3f} ms/world: {pair['numba']['speedup_vs_torch']:.1f}x",
+            flush=True,
+        )
+    return rows
+
+
 def measure_pogema(seconds: float) -> dict:
     import numpy as np
     from pogema import GridConfig, pogema_v0
@@ -116,6 +163,9 @@ def measure_pogema(seconds: float) -> dict:
 def child(args: argparse.Namespace) -> None:
     if args.child == "pogema":
         res = measure_pogema(args.seconds)
+    elif args.child.startswith("gen:"):
+        _, case, backend, count = args.child.split(":")
+        res = measure_generation(case, backend, int(count))
     else:
         res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads)
     print("RESULT " + json.dumps(res))
@@ -141,41 +191,76 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     p.add_argument("--override", action="append", default=[], help="extra Hydra override, repeatable")
     p.add_argument("--json", type=Path, default=None, help="write the raw results here")
+    p.add_argument("--fixed-pool", action="store_true", help="also step a fixed pool (no world generation)")
+    p.add_argument("--generation", action="store_true", help="only the world-generation table")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
         child(args)
         return
 
+    gen_rows = generation_table(args)
+    if args.generation:
+        if args.json:
+            args.json.write_text(json.dumps({"generation": gen_rows}, indent=2))
+        return
     peer = run_child("pogema", args)
     rows = []
     for n in args.num_envs:
         res = run_child(str(n), args)
         res["vs_pogema"] = res["frames_per_s"] / peer["frames_per_s"]
+        res["pool"] = "fresh"
         rows.append(res)
         print(
             f"num_envs={n:5d}  {res['frames_per_s']:>11,.0f} frames/s  ({res['vs_pogema']:.1f}x POGEMA)",
             flush=True,
         )
+    if args.fixed_pool:  # the step alone: one pool of map.pool_size worlds replayed, never regenerated
+        fixed = argparse.Namespace(**{**vars(args), "override": [*args.override, "map.pool_reuse=1000000"]})
+        for n in args.num_envs:
+            res = run_child(str(n), fixed)
+            res["vs_pogema"] = res["frames_per_s"] / peer["frames_per_s"]
+            res["pool"] = "fixed"
+            rows.append(res)
+            print(f"num_envs={n:5d}  {res['frames_per_s']:>11,.0f} frames/s  (fixed pool)", flush=True)
 
     py = f"{platform.python_implementation()} {platform.python_version()}"
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {py}"
     print(f"\nMachine: {machine}; overrides: {args.override or 'paper defaults'}\n")
-    cols = ["env", "num_envs", "frames/s", "x POGEMA", "ms/step", "full reset (ms)", "world gen (ms/world)"]
+    cols = [
+        "env",
+        "pool",
+        "num_envs",
+        "frames/s",
+        "x POGEMA",
+        "ms/step",
+        "full reset (ms)",
+        "world gen (ms/world)",
+    ]
     print("| " + " | ".join([*cols, "peak RSS (MB)"]) + " |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     print(
-        f"| POGEMA 1.4 (1 agent) | 1 | {peer['frames_per_s']:,.0f} | 1.0 | {peer['ms_per_step']:.3f} | "
+        f"| POGEMA 1.4 (1 agent) | fresh | 1 | {peer['frames_per_s']:,.0f} | 1.0 | "
+        f"{peer['ms_per_step']:.3f} | "
         f"{peer['reset_ms']:.2f} | - | {peer['peak_rss_mb']:.0f} |"
     )
     for r in rows:
         print(
-            f"| hybridnav | {r['num_envs']} | {r['frames_per_s']:,.0f} | {r['vs_pogema']:.1f} | "
+            f"| hybridnav | {r['pool']} | {r['num_envs']} | {r['frames_per_s']:,.0f} | "
+            f"{r['vs_pogema']:.1f} | "
             f"{r['ms_per_step']:.3f} | "
             f"{r['reset_ms']:.2f} | {r['world_gen_ms']:.2f} | {r['peak_rss_mb']:.0f} |"
         )
     if args.json:
-        args.json.write_text(json.dumps({"machine": machine, "pogema": peer, "hybridnav": rows}, indent=2))
+        out = {"machine": machine, "generation": gen_rows, "pogema": peer, "hybridnav": rows}
+        args.json.write_text(json.dumps(out, indent=2))
+    print("\n| worlds | numba (ms/world, 1 thread) | batched torch (ms/world, 1 thread) | speed-up |")
+    print("|---|---:|---:|---:|")
+    for a, b in zip(gen_rows[::2], gen_rows[1::2], strict=True):
+        print(
+            f"| {a['case']} | {a['cpu_ms_per_world']:.3f} | {b['cpu_ms_per_world']:.3f} | "
+            f"{a['speedup_vs_torch']:.1f}x |"
+        )
 
 
 if __name__ == "__main__":
