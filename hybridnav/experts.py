@@ -12,7 +12,7 @@ of view, in window coordinates centred on the robot (row/col ``S // 2``). Torch 
   visible moving obstacles and the cells next to them (falling back to avoiding only their cells),
   and it only ever steps onto a *safe* cell (free, no obstacle on it or next to it); when no safe
   step gets it closer it idles. It needs the guidance index of every window cell, which the
-  observation shows only as ahead / reached (the env's state view supplies it).
+  observation shows only as ahead / reached (the env supplies it, with the progress of its state view).
 
 Safety: obstacles move at most one cell per step and never enter the robot's cell, so a step onto a
 safe cell, or idling, can never collide with an obstacle the robot sees (and an obstacle it does not
@@ -149,7 +149,7 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
 
     ``td`` is the env's latest output (its ``"observation"``); ``env`` is a
     :class:`hybridnav.env.GridNavEnv` (read for ``moving_value``, ``window_guidance_index()`` and
-    ``progress``; duck-typed, so this module stays free of TorchRL).
+    ``state().progress``; duck-typed, so this module stays free of TorchRL).
     """
     obs = td.get("observation")
     if name == "reactive":
@@ -157,5 +157,5 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
     if name == "fov_replan":
         view = obs[:, -2]
         moving = view == env.moving_value
-        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.progress)
+        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.state().progress)
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

@@ -299,3 +299,126 @@ def test_each_world_serves_pool_reuse_episodes_then_a_fresh_pool_comes():
     assert all(g == 0 for g, _ in drawn[:12]) and sorted(first) == sorted([0, 1, 2, 3] * 3)
     assert sorted(first[:4]) == [0, 1, 2, 3]  # one pass over the pool at a time
     assert drawn[12][0] == 1
+
+
+# ---------------------------------------------------------------- the state view and the world pool
+def test_state_is_a_read_only_snapshot_of_the_env():
+    import dataclasses
+
+    env = make_env(compose_cfg("map.pool_size=8", "guidance.replan=true"), num_envs=3)
+    td = env.reset()
+    for _ in range(4):
+        td["action"] = torch.tensor([RIGHT, DOWN, IDLE])
+        _, td = env.step_and_maybe_reset(td)
+    st = env.state()
+    w, wid = env.worlds, env.world_id
+    assert torch.equal(st.pos, env.pos) and torch.equal(st.cell, env.pos[:, 0] * env.width + env.pos[:, 1])
+    assert torch.equal(st.goal, env.goal) and torch.equal(st.world_id, wid)
+    assert torch.equal(st.start, w.start[wid]) and torch.equal(st.guidance, w.path[wid])
+    assert torch.equal(st.path_len, env.path_len) and torch.equal(st.progress, env.progress)
+    assert torch.equal(st.best_dist, env.best_dist) and torch.equal(st.steps, env.steps)
+    assert torch.equal(st.obstacle_cells, env.obstacles.cell) and torch.equal(st.route_len, env.route_len)
+    assert torch.equal(st.routes, w.routes[wid]) and torch.equal(st.blocked, w.blocked[wid])
+    assert torch.equal(st.goal_dist, w.goal_dist[wid])
+    assert st.obstacle_rc.shape == (3, env.num_obstacles, 2) and st.goal_rc.shape == (3, 2)
+    assert (st.height, st.width, st.num_envs) == (env.height, env.width, 3)
+    for i in range(3):
+        assert (st.guidance_rc(i) == env.guidance_path(i)).all()
+    # frozen, and its tensors are copies: writing into them leaves the env as it was ...
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st.pos = torch.zeros(3, 2)
+    before = {
+        k: v.clone() for k, v in [("pos", env.pos), ("cells", env.obstacles.cell), ("prog", env.progress)]
+    }
+    blocked = w.blocked.clone()
+    for t in (st.pos, st.cell, st.goal, st.world_id, st.progress, st.steps, st.obstacle_cells, st.guidance):
+        t.fill_(0)
+    st.blocked.fill_(True)
+    assert torch.equal(env.pos, before["pos"]) and torch.equal(env.obstacles.cell, before["cells"])
+    assert torch.equal(env.progress, before["prog"]) and torch.equal(env.worlds.blocked, blocked)
+    # ... and stepping the env leaves an earlier snapshot as it was
+    st = env.state()
+    pos, steps = st.pos.clone(), st.steps.clone()
+    td["action"] = torch.tensor([LEFT, UP, RIGHT])
+    env.step(td)
+    assert torch.equal(st.pos, pos) and torch.equal(st.steps, steps) and not torch.equal(env.steps, steps)
+
+
+def test_outside_the_env_package_nothing_reads_env_internals():
+    """Policies, experts, the runner, rendering and training read the env through state() only: no
+    ``env.<internal>`` attribute is read in code outside hybridnav/env/."""
+    import ast
+    from pathlib import Path
+
+    import hybridnav
+
+    internal = {
+        "pos",
+        "goal",
+        "progress",
+        "obstacles",
+        "worlds",
+        "world_id",
+        "path_len",
+        "steps",
+        "best_dist",
+    }
+    internal |= {"route_len", "route_base", "frames", "rng", "_grid_flat", "_routes_flat"}
+    root = Path(hybridnav.__file__).parent
+    hits = []
+    for path in root.rglob("*.py"):
+        if path.relative_to(root).parts[0] == "env":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in internal:
+                if isinstance(node.value, ast.Name) and node.value.id == "env":
+                    hits.append(f"{path.relative_to(root)}:{node.lineno}: env.{node.attr}")
+                if isinstance(node.value, ast.Attribute) and node.value.attr == "env":
+                    hits.append(f"{path.relative_to(root)}:{node.lineno}: ....env.{node.attr}")
+    assert not hits, "\n".join(hits)
+
+
+def test_a_prefetching_pool_is_reproducible_and_close_stops_its_thread():
+    """Pools generated in the background thread come in the same seeded stream every time (the seed of a
+    prefetched pool is drawn when it is submitted, not when the thread gets to it)."""
+    import threading
+
+    def worlds_seen(prefetch: bool) -> list[torch.Tensor]:
+        env = make_env(
+            compose_cfg("map.pool_size=4", "map.height=12", "map.width=12", f"map.prefetch={prefetch}"),
+            num_envs=2,
+        )
+        seen = []
+        td = env.reset()
+        for _ in range(40):
+            td["action"] = torch.full((2,), UP)
+            _, td = env.step_and_maybe_reset(td)
+            seen.append(env.worlds.blocked[env.world_id].clone())
+        generations = env.pool.generation
+        env.close()
+        env.close()  # idempotent
+        return seen, generations
+
+    (a, ga), (b, gb) = worlds_seen(True), worlds_seen(True)
+    assert ga >= 2 and ga == gb and all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not [t for t in threading.enumerate() if t.name.startswith("hybridnav-worlds")]
+
+
+def test_a_given_pool_is_fixed_and_restarts_in_order():
+    from hybridnav.env import WorldPool
+    from hybridnav.worlds import Worlds
+
+    blocked, marks = parse_ascii_map("S.....")
+    pool = Worlds.cat(make_world(blocked, marks["S"], (0, 3)), make_world(blocked, marks["S"], (0, 5)))
+    env = make_env(settings("env=static"), num_envs=1, worlds=pool)
+    assert isinstance(env.pool, WorldPool) and env.pool.fixed and env.pool.size == 2
+    ids, moved = env.pool.draw(5, env.world_id)
+    assert ids.tolist() == [0, 1, 0, 1, 0] and moved is None  # cycles, never replaced
+    env.set_seed(3)
+    assert env.pool.draw(1, env.world_id)[0].tolist() == [0] and env.pool.generation == 0
+    assert env.worlds is env.pool.worlds
+
+
+def test_a_failed_construction_closes_cleanly():
+    with pytest.raises(ValueError, match="free cells"):
+        GridNavEnv(settings("map.height=4", "map.width=4", "env.dynamic_density=0.5"), num_envs=1)

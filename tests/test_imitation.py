@@ -7,10 +7,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import MLP
 from hybridnav.models.policies import greedy_policy
 from hybridnav.training import load_policy, run_settings, train
-from hybridnav.training.evaluate import GreedyEvaluator
 from hybridnav.training.export import export_model
 from hybridnav.training.imitation import ImitationSettings, warm_start
 
@@ -31,8 +31,8 @@ def cloned_success(lr: float) -> tuple[float, dict]:
     net = MLP((6, 15, 15), 5, hidden=128)
     im = ImitationSettings(rounds=2, frames_per_round=16_384, epochs=4, num_envs=128, lr=lr)
     stats = warm_start(net, "fov_replan", im, settings.world, seed=0, device=torch.device("cpu"))
-    evaluator = GreedyEvaluator(settings.world, 64, seed=777)
-    return evaluator.run(greedy_policy(net)).success_rate, stats
+    evaluator = EvaluationSet(settings.world, 64, seed=777)
+    return evaluator.run(greedy_policy(net)).metrics()["success_rate"], stats
 
 
 def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():

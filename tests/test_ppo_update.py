@@ -5,13 +5,14 @@ from __future__ import annotations
 import copy
 
 import torch
-from conftest import compose_cfg
 from torchrl.collectors import Collector
 
 from hybridnav.env import make_env
 from hybridnav.models import action_spec
 from hybridnav.training.config import run_settings
 from hybridnav.training.ppo import PPO
+
+from conftest import compose_cfg
 
 
 def _ppo(s, fuse):

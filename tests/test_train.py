@@ -13,7 +13,11 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from hybridnav.evaluation import evaluate
+from hybridnav.training import train
 from hybridnav.training.checkpoint import load_checkpoint, load_policy
+
+from conftest import compose_cfg, compose_eval
 
 ROOT = Path(__file__).resolve().parents[1]
 # A few tiny batches on a 10x10 map: every code path, seconds per run.
@@ -127,6 +131,37 @@ def test_multi_process_collector(tmp_path):
     )
     check_ok(proc)
     assert load_checkpoint(run / "checkpoints" / "last.pt")["frames"] == 768
+
+
+def test_in_training_evaluation_scores_what_eval_py_scores(tmp_path):
+    """Training's periodic evaluation is eval.py's runner and metrics: the final eval/* scalars equal
+    what eval.py reports for last.pt on the same worlds (eval.seed = seed + train.eval_seed_offset)."""
+    episodes = 12
+    run = tmp_path / "run"
+    cfg = compose_cfg(*TINY, *PPO_TINY, f"train.eval_episodes={episodes}", "env.dynamic_density=0.05")
+    result = train(cfg, run)
+    tags = scalar_tags(run)
+    logged = {k: tags[f"eval/{k}"][-1].value for k in ("success_rate", "collision_rate", "episode_reward")}
+    logged["episode_length"] = tags["eval/episode_length"][-1].value
+    overrides = [
+        "policy=ppo",
+        f"checkpoint={run / 'checkpoints' / 'last.pt'}",
+        f"eval.seed={cfg.seed + cfg.train.eval_seed_offset}",
+        f"eval.episodes={episodes}",
+        f"eval.pool_size={episodes}",
+        f"eval.num_envs={episodes}",
+    ]
+    ev = evaluate(compose_eval(*overrides), tmp_path / "eval", overrides=overrides, echo=False)
+    assert result.last_eval_success == ev["success_rate"]
+    assert logged == pytest.approx(
+        {
+            "success_rate": ev["success_rate"],
+            "collision_rate": ev["collision_rate"],
+            "episode_reward": ev["average_reward"],
+            "episode_length": ev["average_steps"],
+        }
+    )
+    assert 0 < ev["average_steps"] < 100  # episodes really ran (10x10 map: at most 100 steps)
 
 
 def _job_dirs(sweep: Path) -> list[Path]:
@@ -270,6 +305,69 @@ def test_a_stop_signal_writes_a_loadable_checkpoint(tmp_path, sig, code):
     assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
     load_policy(run / "checkpoints" / "last.pt")
     assert not [p for p in os.listdir(run / "checkpoints") if p.endswith(".tmp")]
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Live (not zombie) processes of process group ``pgid``, read from /proc."""
+    members = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:  # gone meanwhile
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, pgrp, ...
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            members.append(int(entry))
+    return members
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
+    """A scheduler's SIGTERM goes to every process of the job: the MultiSyncCollector's workers ignore
+    it, the trainer finishes the batch, writes last.pt, shuts the workers down and exits 143, and no
+    process of the run is left behind."""
+    run = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "train.py",
+        *TINY,
+        *PPO_TINY,
+        "train.collector=multi",
+        "train.num_workers=2",
+        "train.num_envs=8",
+        "train.total_frames=100000000",
+        f"hydra.run.dir={run}",
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
+    pgid = proc.pid  # a new session: the run and its workers form process group pgid
+    lines = []
+    try:
+        deadline = time.monotonic() + 180
+        for line in proc.stdout:  # wait until the loop runs (workers started, handlers installed)
+            lines.append(line)
+            if "frames 256/" in line or time.monotonic() > deadline:
+                break
+        workers = [p for p in _group_members(pgid) if p != proc.pid]
+        os.killpg(pgid, signal.SIGTERM)  # as a scheduler does: the whole job, workers included
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(pgid, signal.SIGKILL)
+            proc.wait()
+    out = "".join(lines) + rest
+    assert len(workers) >= 2, f"expected the collector's worker processes, found {workers}\n{out[-3000:]}"
+    assert proc.returncode == 143, out[-3000:]
+    assert "SIGTERM" in out
+    ck = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
+    deadline = time.monotonic() + 30
+    while (left := _group_members(pgid)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"processes of the run still alive after it exited: {left}"
 
 
 def test_slurm_launcher_config_composes():

@@ -11,10 +11,10 @@ import os
 import torch
 from hydra import compose, initialize_config_dir
 
+from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import MLP
 from hybridnav.models.policies import greedy_policy
 from hybridnav.training import load_policy, run_settings, train
-from hybridnav.training.evaluate import GreedyEvaluator
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 
@@ -61,9 +61,9 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path):
 
     # The task is not trivial: an untrained greedy policy rarely reaches the goal.
     torch.manual_seed(0)
-    other = GreedyEvaluator(settings.world, 64, seed=12345)
-    untrained = other.run(greedy_policy(MLP((6, 15, 15), 5, hidden=128)))
-    assert untrained.success_rate < 0.5
+    other = EvaluationSet(settings.world, 64, seed=12345)
+    untrained = other.run(greedy_policy(MLP((6, 15, 15), 5, hidden=128))).metrics()
+    assert untrained["success_rate"] < 0.5
 
     result = train(cfg, tmp_path / "run")
     assert result.frames == 151552
@@ -71,4 +71,4 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path):
 
     # The saved policy generalises to start/goal pairs it never saw (another seed's worlds).
     policy, _ = load_policy(tmp_path / "run" / "checkpoints" / "last.pt")
-    assert other.run(policy).success_rate >= 0.9
+    assert other.run(policy).metrics()["success_rate"] >= 0.9

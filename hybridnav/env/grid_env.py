@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -12,10 +11,12 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from hybridnav.config import WorldSettings, env_settings
+from hybridnav.env.pool import WorldPool
 from hybridnav.env.reward import descent_reward, guidance_reward
+from hybridnav.env.state import EnvState
 from hybridnav.maps import load_movingai
 from hybridnav.obstacles import ObstacleState, robot_collides, step_obstacles
-from hybridnav.worlds import Worlds, generate_worlds
+from hybridnav.worlds import Worlds
 
 # Action ids and their (d_row, d_col).
 UP, DOWN, LEFT, RIGHT, IDLE = range(5)
@@ -41,7 +42,10 @@ class GridNavEnv(EnvBase):
     (a shortest 4-connected path on the static map, what A* returns), and
     ``round(env.dynamic_density * H * W)`` moving obstacles with their own start, goal and shortest
     route. Worlds are generated in bulk into a pool of ``map.pool_size``; a reset copies the next
-    world of the pool. Each world serves ``map.pool_reuse`` episodes, then a fresh pool is generated.
+    world of the pool. Each world serves ``map.pool_reuse`` episodes, then a fresh pool is generated
+    (with ``map.prefetch`` in a background thread while the previous one is played). Given ``worlds``
+    form a fixed pool instead, played in order and cycling. The pool is :attr:`pool`, a
+    :class:`~hybridnav.env.pool.WorldPool` (read its ``size``, ``fixed`` and ``generation``).
 
     **Action** ``"action"``: ``Categorical(5)``, shape (N,): 0 Up, 1 Down, 2 Left, 3 Right, 4 Idle.
 
@@ -95,6 +99,18 @@ class GridNavEnv(EnvBase):
 
     **Seeding.** All randomness comes from one ``torch.Generator`` owned by the env; ``set_seed(s)``
     reseeds it and regenerates the pool, so the same seed and actions give the same rollout.
+
+    **State.** :meth:`state` returns a read-only snapshot, an :class:`~hybridnav.env.state.EnvState`
+    (a frozen dataclass): per env the robot's cell (flat ``cell`` and ``pos`` (row, col)), ``goal``,
+    ``start``, the guidance P_g (``guidance``, ``path_len``), ``progress`` along it, ``best_dist`` (with
+    ``guidance.replan``), ``steps``, the moving obstacles' cells, routes and route lengths, the static
+    map ``blocked``, the goal distance field ``goal_dist`` and the ``world_id`` in the pool. Its
+    tensors are copies: writing into them never changes the env, and later steps never change them.
+    Classical policies, the evaluation runner and episode recorders read the env only through it (and
+    :meth:`window_guidance_index`, :meth:`action_mask` and the configuration attributes ``num_envs``,
+    ``height``, ``width``, ``fov``, ``half``, ``num_obstacles``, ``max_steps``, ``moving_value``,
+    ``settings``). The other attributes (``pos``, ``obstacles``, ``progress``, ...) are internals: they
+    are replaced or written in place as the env steps.
     """
 
     batch_locked = True
@@ -112,11 +128,10 @@ class GridNavEnv(EnvBase):
         if device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError(f"device {device} requested but CUDA is not available")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.pool: WorldPool | None = None  # set once the settings are checked (close() may come first)
         self.settings = settings
         s = settings
         self.num_envs = num_envs
-        # Given worlds form a fixed pool (hand-built scenarios, tests, evaluation sets).
-        self._given = worlds.to(device) if worlds is not None else None
         self.fixed_map = None
         if worlds is not None:
             self.height, self.width = worlds.blocked.shape[1:]
@@ -158,9 +173,19 @@ class GridNavEnv(EnvBase):
         self._replan = s.guidance.replan
         self._replan_moves = 2 * (self.fov - 1)  # moves of the re-anchored path walked per frame
         self._make_specs()
-        self.rng = torch.Generator(device=device)
+        self.rng = torch.Generator(device=device)  # all randomness: the pool's draws and the obstacles'
         self.rng.manual_seed(s.seed)
-        self._new_pool()
+        self.pool = WorldPool(
+            s,
+            self.rng,
+            height=h,
+            width=w,
+            num_obstacles=self.num_obstacles,
+            fixed_map=self.fixed_map,
+            device=device,
+            worlds=worlds,
+        )
+        self._encode_pool()
         self._alloc_state()
 
     # ------------------------------------------------------------------ set-up
@@ -193,63 +218,25 @@ class GridNavEnv(EnvBase):
             device=self.device,
         )
 
-    def _generate(self, seed: int) -> Worlds:
-        s = self.settings
-        gen = torch.Generator(device=self.device)
-        gen.manual_seed(seed)
-        return generate_worlds(
-            s.map.pool_size,
-            self.num_obstacles,
-            gen,
-            height=self.height,
-            width=self.width,
-            density=s.map.static_density if self.fixed_map is None else 0.0,
-            fixed_map=self.fixed_map,
-            device=self.device,
-        )
-
-    def _next_worlds(self) -> Worlds:
-        """The next pool. With ``map.prefetch`` the one after it is generated in a background thread
-        while this one is played (torch kernels release the GIL, so it runs on a spare core). Each
-        pool has its own seed drawn from the env's generator, so rollouts stay reproducible."""
-        pending = getattr(self, "_pending", None)
-        fresh = pending.result() if pending is not None else self._generate(self._pool_seed())
-        self._pending = None
-        if self.settings.map.prefetch:
-            if getattr(self, "_executor", None) is None:
-                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
-            self._pending = self._executor.submit(self._generate, self._pool_seed())
-        return fresh
-
-    def _pool_seed(self) -> int:
-        return int(torch.randint(0, 2**62, (1,), generator=self.rng, device=self.device))
-
-    def _cancel_prefetch(self) -> None:
-        pending = getattr(self, "_pending", None)
-        if pending is not None:
-            pending.cancel() or pending.result()  # let a running generation finish, then drop it
-        self._pending = None
-
     def close(self, *args: Any, **kwargs: Any) -> None:
-        self._cancel_prefetch()
-        if getattr(self, "_executor", None) is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        if self.pool is not None:
+            self.pool.close()  # stops the prefetch thread
         super().close(*args, **kwargs)
 
-    def _new_pool(self) -> None:
-        """Generate a fresh pool of worlds; running episodes keep theirs (appended to the pool)."""
-        s = self.settings
-        if self._given is not None:
-            if hasattr(self, "_queue"):  # a fixed pool: start it again, in order
-                self._queue_pos = 0
-                return
-            fresh = self._given
-        else:
-            fresh = self._next_worlds()
-        running = hasattr(self, "world_id")
-        self.worlds: Worlds = Worlds.cat(fresh, self.worlds.take(self.world_id)) if running else fresh
-        w, h, p = self.worlds, self.half, self.worlds.size
+    @property
+    def worlds(self) -> Worlds:
+        """The pool's worlds (``self.pool.worlds``); index them with :attr:`world_id`. Env internals:
+        outside :mod:`hybridnav.env` read :meth:`state` instead."""
+        return self.pool.worlds
+
+    @property
+    def pool_generation(self) -> int:
+        """Pools generated so far (``self.pool.generation``)."""
+        return self.pool.generation
+
+    def _encode_pool(self) -> None:
+        """Derive the flat padded arrays the observation and the dynamics read from the pool's worlds."""
+        w, h, p = self.pool.worlds, self.half, self.pool.worlds.size
         cell_dtype = torch.int16 if self.height * self.width < 2**15 else torch.int32
         # One padded grid per world: BLOCKED for static obstacles and outside the map, -1 for a free
         # cell off the guidance, else the cell's index along the guidance (one gather serves both).
@@ -261,16 +248,6 @@ class GridNavEnv(EnvBase):
             self._descent_tables()
         self._routes_flat = w.routes.to(cell_dtype).reshape(-1)  # (P * K * R,)
         self._route_stride = w.routes.shape[2]
-        if running:  # episodes in flight now point at their copies at the end of the pool
-            self.world_id = torch.arange(self.num_envs, device=self.device) + fresh.size
-            self.route_base = self._route_offsets(self.world_id)
-        if self._given is not None:  # hand-given worlds play in order
-            self._queue = torch.arange(fresh.size, device=self.device)
-        else:  # pool_reuse passes over the pool, each in a new seeded random order
-            self._queue = torch.randperm(fresh.size, generator=self.rng, device=self.device)
-            self._passes_left = s.map.pool_reuse - 1
-        self._queue_pos = 0
-        self.pool_generation = getattr(self, "pool_generation", -1) + 1
 
     def _descent_tables(self) -> None:
         """With ``guidance.replan``: the pool's goal distances and descent successors, padded like the grid.
@@ -279,7 +256,8 @@ class GridNavEnv(EnvBase):
         outside or cut off); ``_succ_flat`` (P * Hp * Wp,) int32 the flat padded index of the cell one
         move closer, the first of up, down, left, right (the goal and unreachable cells: themselves).
         """
-        w, h, p, hh, ww = self.worlds, self.half, self.worlds.size, self.height, self.width
+        w, h, hh, ww = self.pool.worlds, self.half, self.height, self.width
+        p = w.size
         dist = torch.full((p, self.hp, self.wp), -1, dtype=w.goal_dist.dtype, device=self.device)
         dist[:, h : h + hh, h : h + ww] = w.goal_dist
         inner = dist[:, h : h + hh, h : h + ww]  # (P, H, W)
@@ -300,7 +278,7 @@ class GridNavEnv(EnvBase):
 
     def _alloc_state(self) -> None:
         n, k, dev = self.num_envs, self.num_obstacles, self.device
-        self.world_id = torch.zeros(n, dtype=torch.int64, device=dev)  # index into self.worlds
+        self.world_id = torch.zeros(n, dtype=torch.int64, device=dev)  # index into self.pool.worlds
         self.pos = torch.zeros(n, 2, dtype=torch.int64, device=dev)  # (row, col)
         self.goal = torch.zeros(n, dtype=torch.int64, device=dev)  # flat cell
         self.path_len = torch.ones(n, dtype=torch.int64, device=dev)  # moves on the guidance
@@ -318,19 +296,14 @@ class GridNavEnv(EnvBase):
 
     # ------------------------------------------------------------------ worlds
     def _draw(self, count: int) -> torch.Tensor:
-        """The next ``count`` pool indices of the queue. When this pass over the pool would run out, the
-        next pass starts (a new order) or, after ``map.pool_reuse`` passes, a fresh pool: all ``count``
-        worlds come from one pass. Given worlds instead cycle in order."""
-        if self._given is None and self._queue_pos + count > self._queue.numel():
-            if self._passes_left > 0:
-                self._queue = torch.randperm(self._queue.numel(), generator=self.rng, device=self.device)
-                self._queue_pos = 0
-                self._passes_left -= 1
-            else:
-                self._new_pool()
-        steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
-        self._queue_pos += count
-        return self._queue[steps % self._queue.numel()]
+        """The pool indices of the next ``count`` episodes' worlds (:meth:`WorldPool.draw`); when a fresh
+        pool replaces the old one, the running episodes keep their worlds (copied to its end)."""
+        pool_ids, moved = self.pool.draw(count, self.world_id)
+        if moved is not None:  # episodes in flight now point at their copies at the end of the pool
+            self._encode_pool()
+            self.world_id = moved
+            self.route_base = self._route_offsets(self.world_id)
+        return pool_ids
 
     def _route_offsets(self, pool_ids: torch.Tensor) -> torch.Tensor:
         """(n, K) offsets of the obstacles' routes of worlds ``pool_ids`` in the flat route array."""
@@ -339,7 +312,7 @@ class GridNavEnv(EnvBase):
 
     def load_world(self, env_ids: torch.Tensor, pool_ids: torch.Tensor) -> None:
         """Start fresh episodes in envs ``env_ids`` on pool worlds ``pool_ids`` (both (n,) long)."""
-        w = self.worlds
+        w = self.pool.worlds
         self.world_id[env_ids] = pool_ids
         start = w.start[pool_ids]
         self.pos[env_ids] = torch.stack([start // self.width, start % self.width], 1)
@@ -548,42 +521,68 @@ class GridNavEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         seed = int(seed) if seed is not None else 0
-        self._cancel_prefetch()
         self.rng.manual_seed(seed)
-        if hasattr(self, "world_id"):
-            del self.world_id  # a reseeded pool starts from scratch
-        self._new_pool()
+        self.pool.restart()  # a reseeded pool starts from scratch
+        self._encode_pool()
         self._alloc_state()
 
-    # ------------------------------------------------------------------ helpers for users
+    # ------------------------------------------------------------------ the state, read-only
+    def state(self) -> EnvState:
+        """A read-only snapshot of the state of all N envs (:class:`~hybridnav.env.state.EnvState`).
+
+        Its tensors are copies (see the class docstring): callers may keep or modify them freely.
+        """
+        return EnvState(
+            height=self.height,
+            width=self.width,
+            pos=self.pos.clone(),
+            cell=self.robot_cell(),
+            goal=self.goal.clone(),
+            world_id=self.world_id.clone(),
+            path_len=self.path_len.clone(),
+            progress=self.progress.clone(),
+            best_dist=self.best_dist.clone(),
+            steps=self.steps.clone(),
+            obstacle_cells=self.obstacles.cell.clone(),
+            route_len=self.route_len.clone(),
+            _worlds=self.pool.worlds,
+        )
+
     def robot_cell(self) -> torch.Tensor:
-        """(N,) long flat cell of the robot."""
+        """(N,) long flat cell of the robot (a new tensor)."""
         return self.pos[:, 0] * self.width + self.pos[:, 1]
 
     def window_guidance_index(self) -> torch.Tensor:
         """(N, S, S) long index along the guidance P_g of every cell in each robot's field of view
         (window coordinates, the robot at the centre); -1 off the path, on static cells and outside the
-        map. Cells with an index above :attr:`progress` are the ones shown as ahead."""
+        map. Cells with an index above ``state().progress`` are the ones shown as ahead. A new tensor."""
         n, s = self.num_envs, self.fov
         corner = (self._cell_base(None) + self.pos[:, 0] * self.wp + self.pos[:, 1]).to(torch.int32)
         g = self._grid_flat.index_select(0, (corner.unsqueeze(1) + self._win).view(-1)).view(n, s, s)
         return g.to(torch.int64).clamp_min_(-1)
 
     def guidance_path(self, env: int) -> np.ndarray:
-        """(L + 1, 2) int array of the guidance of env ``env``'s current world, start to goal."""
+        """(L + 1, 2) int array of the guidance of env ``env``'s current world, start to goal (the same
+        as ``state().guidance_rc(env)``)."""
         wid = int(self.world_id[env])
-        cells = self.worlds.path[wid, : int(self.worlds.path_len[wid]) + 1].cpu().numpy()
+        w = self.pool.worlds
+        cells = w.path[wid, : int(w.path_len[wid]) + 1].cpu().numpy()
         return np.stack([cells // self.width, cells % self.width], 1)
 
 
 def make_env(
-    cfg: Any, num_envs: int = 1, device: torch.device | str = "cpu", worlds: Worlds | None = None
+    cfg: Any = None, num_envs: int = 1, device: torch.device | str = "cpu", worlds: Worlds | None = None
 ) -> GridNavEnv:
     """Build the environment from the composed root config (``conf/config.yaml``).
 
-    ``cfg`` may be a Hydra/OmegaConf config or a :class:`~hybridnav.config.WorldSettings`. With
-    ``worlds`` the env plays exactly those worlds, in a seeded order, instead of generating a pool
-    (the ``map`` group is then ignored).
+    ``cfg`` may be a Hydra/OmegaConf config, a :class:`~hybridnav.config.WorldSettings`, or a list of
+    Hydra overrides such as ``["env=dynamic", "map.height=32"]`` (``None``: the defaults), composed on
+    the project's ``conf/`` by :func:`hybridnav.compose`. With ``worlds`` the env plays exactly those
+    worlds, in a seeded order, instead of generating a pool (the ``map`` group is then ignored).
     """
+    if cfg is None or isinstance(cfg, list | tuple):
+        from hybridnav.compose import compose
+
+        cfg = compose(cfg)
     settings = cfg if isinstance(cfg, WorldSettings) else env_settings(cfg)
     return GridNavEnv(settings, num_envs=num_envs, device=device, worlds=worlds)

@@ -9,14 +9,20 @@ free area), then runs ``eval.episodes`` episodes and writes, in ``output_dir``:
 * ``episodes.csv``: one row per episode (:data:`hybridnav.evaluation.metrics.CSV_COLUMNS`), its
   ``outcome`` class among them;
 * ``renders/episode_XXXX.gif`` and ``.png`` for the first ``eval.render`` episodes.
+
+Every file is written atomically (a temporary file in the same directory, then ``os.replace``): a
+reader never sees half a file, and an interrupted run leaves the previous file intact. A checkpoint
+is read from disk once.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,14 +46,9 @@ from hybridnav.evaluation.policies import (
 )
 from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
-from hybridnav.models import action_spec, ppo_actor, uses_action_mask
+from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
 from hybridnav.rendering import save_episode
-from hybridnav.training.checkpoint import (
-    IMPLICIT_DEFAULTS,
-    load_checkpoint,
-    load_policy,
-    network_from_checkpoint,
-)
+from hybridnav.training.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
 
 # Which checkpoint algorithms each learned policy name accepts.
 POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
@@ -58,10 +59,10 @@ def load_learned_policy(
 ) -> tuple[LearnedPolicy, dict[str, Any]]:
     """Load a checkpoint for ``policy=ppo`` / ``policy=dqn``: (policy, checkpoint dict).
 
-    With ``actions="greedy"`` the policy takes the argmax of the network's scores; with ``"sample"``
-    (PPO only) it is the PPO actor run under ``ExplorationType.RANDOM``, drawing each action from the
-    (masked, if the checkpoint was trained with an action mask) categorical over the logits, with
-    torch's global RNG.
+    With ``actions="greedy"`` the policy takes the argmax of the network's scores (over the allowed
+    actions if the checkpoint was trained with an action mask); with ``"sample"`` (PPO only) it is the
+    PPO actor run under ``ExplorationType.RANDOM``, drawing each action from the (masked, likewise)
+    categorical over the logits, with torch's global RNG. The file is read once.
 
     Raises:
         FileNotFoundError: the file does not exist (names key ``checkpoint`` and the path).
@@ -75,15 +76,14 @@ def load_learned_policy(
         if ckpt["algo"] not in POLICY_ALGOS[name]:
             family = next((k for k, v in POLICY_ALGOS.items() if ckpt["algo"] in v), "?")
             raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
-        if actions == "sample":
-            net = network_from_checkpoint(ckpt, path).to(device).eval()
-            masked = uses_action_mask(ckpt["config"].get("env") or {})
-            actor = ppo_actor(net, action_spec(device), masked)
-            return LearnedPolicy(actor, name, ExplorationType.RANDOM), ckpt
-        module, _ = load_policy(path, device=device)
+        net = network_from_checkpoint(ckpt, path).to(device).eval()
+        masked = uses_action_mask(ckpt["config"].get("env") or {})
     except ValueError as err:  # the loader's messages name the file and what is wrong with it
         raise ValueError(f"config key 'checkpoint': {err}") from err
-    return LearnedPolicy(module, name), ckpt
+    if actions == "sample":
+        actor = ppo_actor(net, action_spec(device), masked)
+        return LearnedPolicy(actor, name, ExplorationType.RANDOM), ckpt
+    return LearnedPolicy(greedy_policy(net, masked), name), ckpt
 
 
 def build_policy(name: str, seed: int, device: str) -> Policy:
@@ -109,6 +109,19 @@ def _plain(cfg: Any) -> dict[str, Any]:
 
 def _obs_shape(settings: WorldSettings) -> tuple[int, int, int]:
     return (2 * settings.fov.stack, settings.fov.size, settings.fov.size)
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` to a temporary file next to ``path``, then ``os.replace`` it onto ``path``."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; these are ordinary output files
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _chunks(episodes: int, pool_size: int) -> list[int]:
@@ -235,10 +248,8 @@ def _evaluate(
     }
     out_dir = Path(output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "eval.json.tmp"  # atomic: a reader never sees half a file
-    tmp.write_text(json.dumps(result, indent=2))
-    tmp.replace(out_dir / "eval.json")
-    write_episodes_csv(records, out_dir / "episodes.csv")
+    write_atomic(out_dir / "episodes.csv", lambda tmp: write_episodes_csv(records, tmp))
+    write_atomic(out_dir / "eval.json", lambda tmp: tmp.write_text(json.dumps(result, indent=2)))
     if traces:
         render_dir = out_dir / "renders"
         render_dir.mkdir(exist_ok=True)

@@ -2,8 +2,9 @@
 
 Every policy sees the batched env (:class:`~hybridnav.env.GridNavEnv`) and its latest output
 tensordict and returns one action id per env, (N,) int64 (0 up, 1 down, 2 left, 3 right, 4 idle).
-Classical policies read the env's state (robot ``pos``, ``goal``, the world's map and guidance, the
-moving obstacles' cells); learned ones read only ``"observation"``, as in training.
+Classical policies read the env's state through its read-only view :meth:`~hybridnav.env.GridNavEnv.state`
+(robot cell, goal, the world's map and guidance, the moving obstacles' cells); learned ones read only
+``"observation"`` (and ``"action_mask"``), as in training.
 
 * :class:`AStarFollower` (``policy=astar``) walks the static A* guidance P_g and ignores moving obstacles.
 * :class:`AStarReplan` (``policy=astar_replan``), the classical peer of the learned planner: every
@@ -61,18 +62,19 @@ class Policy:
 class AStarFollower(Policy):
     """Follow the static A* guidance of the current world, blind to moving obstacles.
 
-    The robot stands on guidance cell ``env.progress`` (it never leaves the path: a collision either
-    ends the episode or leaves it where it was) and steps to cell ``progress + 1``; on the goal it idles.
+    The robot stands on guidance cell ``state().progress`` (it never leaves the path: a collision
+    either ends the episode or leaves it where it was) and steps to cell ``progress + 1``; on the goal
+    it idles.
     """
 
     name = "astar"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
-        w = env.worlds
-        path = w.path[env.world_id]  # (N, L) flat cells
-        last = w.path_len[env.world_id]  # (N,)
-        here = env.robot_cell()
-        prog = env.progress
+        st = env.state()
+        path = st.guidance  # (N, L) flat cells
+        last = st.path_len  # (N,)
+        here = st.cell
+        prog = st.progress
         on_path = path.gather(1, prog.unsqueeze(1)).squeeze(1) == here
         if not bool(on_path[active].all()):
             raise RuntimeError("astar follower: the robot left its guidance path (env contract changed?)")
@@ -98,15 +100,16 @@ class AStarReplan(Policy):
         self._maps: dict[int, np.ndarray] = {}
 
     def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
-        blocked = env.worlds.blocked[env.world_id[env_ids]].cpu().numpy()
+        blocked = env.state().blocked[env_ids].cpu().numpy()
         for j, i in enumerate(env_ids.tolist()):
             self._maps[i] = blocked[j]
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         n, width, half = env.num_envs, env.width, env.half
-        pos = env.pos.cpu().numpy()  # (N, 2)
-        goal = env.goal.cpu().numpy()  # (N,)
-        cells = env.obstacles.cell.cpu().numpy()  # (N, K)
+        st = env.state()
+        pos = st.pos.cpu().numpy()  # (N, 2)
+        goal = st.goal.cpu().numpy()  # (N,)
+        cells = st.obstacle_cells.cpu().numpy()  # (N, K)
         o_r, o_c = cells // width, cells % width
         visible = (np.abs(o_r - pos[:, :1]) <= half) & (np.abs(o_c - pos[:, 1:]) <= half)  # (N, K)
         actions = np.full(n, IDLE, dtype=np.int64)

@@ -10,18 +10,26 @@ Each record names the episode's outcome class (:mod:`hybridnav.evaluation.outcom
 keeps, per env, the kind of its first collision (from the env's state before and after the step)
 and a ring buffer of the robot's last :data:`~hybridnav.evaluation.outcomes.STUCK_WINDOW` cells, all
 batched tensor work; when an episode ends it checks whether guidance is in view and classifies.
+It reads the env only through its outputs and its read-only state view (:meth:`GridNavEnv.state`).
+
+It is the one episode runner: ``eval.py`` (:func:`hybridnav.evaluation.evaluate`) runs it over its
+pools, and training's periodic evaluation runs it over a fixed :class:`EvaluationSet`; both score the
+records with :func:`hybridnav.evaluation.metrics.summarize`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import torch
 
+from hybridnav.config import WorldSettings
 from hybridnav.env.grid_env import MOVES, GridNavEnv
-from hybridnav.evaluation.metrics import EpisodeRecord
+from hybridnav.env.state import EnvState
+from hybridnav.evaluation.metrics import EpisodeRecord, summarize
 from hybridnav.evaluation.outcomes import (
     NO_COLLISION,
     OUTCOMES,
@@ -31,8 +39,9 @@ from hybridnav.evaluation.outcomes import (
     episode_outcome,
     guidance_in_view,
 )
-from hybridnav.evaluation.policies import Policy
+from hybridnav.evaluation.policies import LearnedPolicy, Policy
 from hybridnav.rendering import EpisodeTrace
+from hybridnav.worlds import Worlds
 
 
 @dataclass
@@ -42,6 +51,10 @@ class RunResult:
     records: list[EpisodeRecord] = field(default_factory=list)
     traces: list[EpisodeTrace] = field(default_factory=list)  # the first ``record`` episodes
     policy_seconds: float = 0.0  # decision time charged to the episodes' steps (see run_episodes)
+
+    def metrics(self) -> dict[str, Any]:
+        """:func:`~hybridnav.evaluation.metrics.summarize` of these episodes (what ``eval.json`` holds)."""
+        return summarize(self.records, self.policy_seconds)
 
 
 def outcome_title(policy: str, record: EpisodeRecord) -> str:
@@ -72,8 +85,9 @@ def run_episodes(
     """Run ``episodes`` episodes (at most the env's pool size) and return their records.
 
     Args:
-        env: a freshly built or reseeded env whose pool holds at least ``episodes`` worlds and whose
-            queue has not been drawn from yet; ``env.num_envs <= episodes``.
+        env: a freshly built or reseeded env whose pool holds at least ``episodes`` worlds (a fixed
+            pool of given worlds may hold fewer: they cycle, in order) and whose queue has not been
+            drawn from yet; ``env.num_envs <= episodes``.
         policy: what acts.
         episodes: how many episodes, one per world drawn.
         first_episode: index of the first episode in the whole evaluation (for records and titles).
@@ -94,40 +108,39 @@ def run_episodes(
         raise ValueError(
             f"run_episodes: {episodes} episodes for {n} envs; use at most as many envs as episodes"
         )
-    if episodes > env.worlds.size:
-        raise ValueError(
-            f"run_episodes: {episodes} episodes but the env's pool holds {env.worlds.size} worlds"
-        )
+    if episodes > env.pool.size and not env.pool.fixed:
+        raise ValueError(f"run_episodes: {episodes} episodes but the env's pool holds {env.pool.size} worlds")
     width = env.width
     result = RunResult()
     td = env.reset()
+    state = env.state()
     episode = torch.arange(n) + first_episode  # (N,) global episode index of each env
     drawn = n
     active = torch.ones(n, dtype=torch.bool)
     ret = torch.zeros(n, dtype=torch.float64)
     collided = torch.zeros(n, dtype=torch.bool)
-    world = env.world_id.clone()
+    world = state.world_id.cpu()  # (N,) pool index of each env's world
     dev = env.device
     moves = torch.tensor(MOVES, dtype=torch.int64, device=dev)  # (5, 2) action -> (d_row, d_col)
     first_hit = torch.full((n,), NO_COLLISION, dtype=torch.int64, device=dev)  # kind of 1st collision
     history = torch.zeros(n, STUCK_WINDOW, dtype=torch.int64, device=dev)  # robot cell after step t
     env_ids = torch.arange(n, device=dev)
-    replan = bool(getattr(env.settings.guidance, "replan", False))  # guidance.replan re-anchors P_l
+    replan = env.settings.guidance.replan  # guidance.replan re-anchors P_l at the robot
     traces: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
     finished: list[EpisodeRecord] = []
     finished_traces: dict[int, EpisodeTrace] = {}
 
-    def start_traces(ids: torch.Tensor) -> None:
+    def start_traces(ids: torch.Tensor, st: EnvState) -> None:
         for i in ids.tolist():
             if int(episode[i]) < record:
                 traces[i] = (
-                    [env.pos[i].cpu().numpy().copy()],
-                    [_cells_rc(env.obstacles.cell[i].cpu().numpy(), width)],
+                    [st.pos[i].cpu().numpy()],
+                    [_cells_rc(st.obstacle_cells[i].cpu().numpy(), width)],
                 )
 
     all_ids = torch.arange(n)
     policy.reset(env, all_ids.to(env.device))
-    start_traces(all_ids)
+    start_traces(all_ids, state)
     while bool(active.any()):
         t0 = time.perf_counter()
         action = policy.act(env, td, active.to(env.device))
@@ -137,17 +150,18 @@ def run_episodes(
         # so envs idling after their last episode do not inflate the time per decision.
         result.policy_seconds += spent * n_active / n if policy.batched else spent
         td.set("action", action)
-        pos_before = env.pos.clone()  # (N, 2)
-        cells_before = env.obstacles.cell.clone()  # (N, K)
+        before = state  # the snapshot of the state the action was chosen in
         out = env.step(td)["next"]
+        state = env.state()
         # Outcome bookkeeping, batched over envs: the robot's cell after this step into its ring
         # slot, and the kind of the first collision of each live episode.
-        history[env_ids, (env.steps - 1) % STUCK_WINDOW] = env.robot_cell()
+        history[env_ids, (state.steps - 1) % STUCK_WINDOW] = state.cell
         new_hit = out["collision"].reshape(n) & active.to(dev) & (first_hit == NO_COLLISION)
         if bool(new_hit.any()):
-            target = pos_before + moves[action.to(dev).reshape(n).long()]  # (N, 2)
-            blocked = env.worlds.blocked[env.world_id]  # (N, H, W)
-            kind = collision_kind(pos_before, target, cells_before, env.obstacles.cell, blocked)
+            target = before.pos + moves[action.to(dev).reshape(n).long()]  # (N, 2)
+            kind = collision_kind(
+                before.pos, target, before.obstacle_cells, state.obstacle_cells, state.blocked
+            )
             if bool((new_hit & (kind == NO_COLLISION)).any()):
                 raise RuntimeError(
                     "run_episodes: the env reported a collision that no outcome class explains "
@@ -157,39 +171,42 @@ def run_episodes(
         ret += torch.where(active, out["reward"].reshape(n).cpu().double(), 0.0)
         collided |= out["collision"].reshape(n).cpu() & active
         done = out["done"].reshape(n).cpu() & active
-        for i, (robot, obs) in traces.items():
-            if active[i]:
-                robot.append(env.pos[i].cpu().numpy().copy())
-                obs.append(_cells_rc(env.obstacles.cell[i].cpu().numpy(), width))
+        if traces:
+            pos_np, cells_np = state.pos.cpu().numpy(), state.obstacle_cells.cpu().numpy()
+            for i, (robot, obs) in traces.items():
+                if active[i]:
+                    robot.append(pos_np[i].copy())
+                    obs.append(_cells_rc(cells_np[i], width))
         ended = done.nonzero().squeeze(1)
         if ended.numel():
             success = out["success"].reshape(n).cpu()
             truncated = out["truncated"].reshape(n).cpu()
-            w = env.worlds
             e = ended.to(dev)
-            wid_now = env.world_id[e]
+            # the ended envs still hold their episodes' worlds: the state describes them
             lost = ~guidance_in_view(
-                env.pos[e], w.path[wid_now], env.path_len[e], env.progress[e], env.goal[e], env.half, width
-            )
+                state.pos[e], state.guidance[e], state.path_len[e], state.progress[e], state.goal[e],
+                env.half, width,
+            )  # fmt: skip
             if replan:  # the guidance shown starts at the robot's own cell: it always has one to follow
                 lost[:] = False
-            distinct = distinct_recent_cells(history[e], env.steps[e], env.robot_cell()[e])
+            distinct = distinct_recent_cells(history[e], state.steps[e], state.cell[e])
             outcome = episode_outcome(
                 success[ended].to(dev), first_hit[e], truncated[ended].to(dev), lost, distinct
             ).tolist()
+            start_cell, goal_cell = state.start.cpu(), state.goal.cpu()
+            path_len, steps = state.path_len.cpu(), state.steps.cpu()
             for j, i in enumerate(ended.tolist()):
-                wid = int(world[i])
-                start, goal = int(w.start[wid]), int(w.goal[wid])
+                start, goal = int(start_cell[i]), int(goal_cell[i])
                 rec = EpisodeRecord(
                     episode=int(episode[i]),
                     seed=seed,
-                    world=wid,
+                    world=int(world[i]),
                     success=bool(success[i]),
                     collision=bool(collided[i]),
                     timeout=bool(truncated[i]),
                     outcome=OUTCOMES[outcome[j]],
-                    steps=int(env.steps[i]),
-                    optimal_length=int(w.path_len[wid]),
+                    steps=int(steps[i]),
+                    optimal_length=int(path_len[i]),
                     manhattan=abs(start // width - goal // width) + abs(start % width - goal % width),
                     ret=float(ret[i]),
                 )
@@ -197,10 +214,10 @@ def run_episodes(
                 if i in traces:
                     robot, obs = traces.pop(i)
                     finished_traces[rec.episode] = EpisodeTrace(
-                        blocked=w.blocked[wid].cpu().numpy(),
+                        blocked=state.blocked[i].cpu().numpy(),
                         robot=np.stack(robot),
                         obstacles=np.stack(obs),
-                        guidance=_cells_rc(w.path[wid, : rec.optimal_length + 1].cpu().numpy(), width),
+                        guidance=state.guidance_rc(i),
                         goal=(goal // width, goal % width),
                         title=outcome_title(policy.name, rec),
                         fov=env.fov,
@@ -219,15 +236,62 @@ def run_episodes(
                 # TorchRL's partial reset fills the envs it does not reset from the tensordict it is
                 # given: pass the latest output, so that those envs keep their current observation.
                 td = env.reset(out.clone().set("_reset", mask.unsqueeze(1).to(env.device)))
-                world[restart] = env.world_id[restart.to(env.device)].cpu()
+                state = env.state()
+                world[restart] = state.world_id[restart.to(env.device)].cpu()
                 ret[restart] = 0.0
                 collided[restart] = False
                 first_hit[restart.to(dev)] = NO_COLLISION
                 active[restart] = True
                 policy.reset(env, restart.to(env.device))
-                start_traces(restart)
+                start_traces(restart, state)
                 continue
         td = out
     result.records = sorted(finished, key=lambda r: r.episode)
     result.traces = [finished_traces[k] for k in sorted(finished_traces)]
     return result
+
+
+class EvaluationSet:
+    """``episodes`` episodes on a fixed, seeded set of worlds, one per world, scored by :func:`run_episodes`.
+
+    What training's periodic evaluation runs (and chooses ``best.pt`` by): the worlds are a pool of
+    ``episodes`` worlds seeded ``seed`` (``map.pool_reuse = 1``, no prefetch), generated the way
+    ``eval.py`` generates its own, and the env is reseeded before every :meth:`run`, so every run plays
+    the same worlds with the same obstacle draws for the same actions. With ``num_envs = episodes``
+    (default) a run scores what ``python eval.py eval.seed=<seed> eval.episodes=<episodes>
+    eval.pool_size=<episodes> eval.num_envs=<episodes>`` scores under the same env config. With
+    ``worlds`` (hand-built) the envs play those worlds instead, in order, cycling.
+    """
+
+    def __init__(
+        self,
+        world: WorldSettings,
+        episodes: int,
+        seed: int,
+        device: torch.device | str = "cpu",
+        *,
+        num_envs: int | None = None,
+        worlds: Worlds | None = None,
+    ):
+        if episodes < 1:
+            raise ValueError(f"EvaluationSet: episodes must be >= 1, got {episodes!r}")
+        pool = replace(world.map, pool_size=episodes, pool_reuse=1, prefetch=False)
+        settings = replace(world, seed=seed, map=pool)
+        n = episodes if num_envs is None else min(num_envs, episodes)
+        self.env = GridNavEnv(settings, num_envs=n, device=device, worlds=worlds)
+        self.seed = seed
+        self.episodes = episodes
+
+    @torch.no_grad()
+    def run(self, policy: Policy | torch.nn.Module, *, record: int = 0, name: str = "learned") -> RunResult:
+        """All the episodes of the set under ``policy``: a :class:`Policy`, or a TensorDict module reading
+        ``"observation"`` (and ``"action_mask"``) and writing ``"action"``, run greedily as a
+        :class:`~hybridnav.evaluation.policies.LearnedPolicy` named ``name``. ``record``: keep the
+        traces of the first ``record`` episodes."""
+        if not isinstance(policy, Policy):
+            policy = LearnedPolicy(policy, name)
+        self.env.set_seed(self.seed)
+        return run_episodes(self.env, policy, self.episodes, seed=self.seed, record=record)
+
+    def close(self) -> None:
+        self.env.close()

@@ -12,6 +12,8 @@ outcome, and a collision is marked by a red ring around the robot in the last fr
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -195,15 +197,40 @@ def save_episode(
     cell_px: int | None = None,
     max_frames: int = 300,
 ) -> None:
-    """Write the episode as an animated GIF (looping) and, optionally, its final frame as a PNG."""
+    """Write the episode as an animated GIF (looping) and, optionally, its final frame as a PNG.
+
+    Each file is written atomically (a temporary file in its directory, then ``os.replace``): a reader
+    never sees a half-written picture.
+    """
     if fps <= 0:
         raise ValueError(f"fps must be > 0, got {fps!r}")
     frames = episode_frames(trace, trail=trail, cell_px=cell_px, max_frames=max_frames)
     images = [Image.fromarray(f, "RGB") for f in frames]
     duration = [int(round(1000.0 / fps))] * len(images)
     duration[-1] = max(duration[-1], 1500)  # hold the outcome on screen
-    images[0].save(
-        gif_path, save_all=True, append_images=images[1:], duration=duration, loop=0, optimize=False
+    _save_atomic(
+        images[0],
+        gif_path,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=duration,
+        loop=0,
+        optimize=False,
     )
     if png_path is not None:
-        images[-1].save(png_path)
+        _save_atomic(images[-1], png_path, format="PNG")
+
+
+def _save_atomic(image: Image.Image, path: str | Path, **options) -> None:
+    """``image.save(path, **options)`` through a temporary file in the same directory and ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            image.save(fh, **options)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a picture is an ordinary output file
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -22,7 +22,10 @@ from torchrl.collectors import Collector, MultiSyncCollector
 
 from hybridnav.config import WorldSettings
 from hybridnav.env import GridNavEnv
+from hybridnav.evaluation.policies import LearnedPolicy
+from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import action_spec
+from hybridnav.rendering import render_episode_image
 from hybridnav.training import imitation
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.checkpoint import (
@@ -32,7 +35,6 @@ from hybridnav.training.checkpoint import (
     save_checkpoint,
 )
 from hybridnav.training.config import RunSettings, run_settings
-from hybridnav.training.evaluate import GreedyEvaluator
 from hybridnav.training.metrics import EpisodeTracker
 from hybridnav.training.monitor import Monitor, flatten
 from hybridnav.training.optim import DivergedError
@@ -89,9 +91,12 @@ class StopRequest:
         return self.signal_name is not None
 
 
-def _ignore_sigint() -> None:
-    """Collector worker init: the trainer process handles Ctrl-C and shuts workers down."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _ignore_stop_signals() -> None:
+    """Collector worker init: workers ignore :data:`STOP_SIGNALS`. Ctrl-C, and a scheduler's SIGTERM or
+    SIGUSR2, reach every process of the job; the trainer handles them (it finishes the batch, writes
+    ``last.pt``) and then shuts the workers down, which would otherwise die mid-batch under it."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def obs_shape_of(world: WorldSettings) -> list[int]:
@@ -154,7 +159,7 @@ def _make_collector(
         total_frames=-1,
         device=device,
         cat_results=0,
-        init_fn=_ignore_sigint,
+        init_fn=_ignore_stop_signals,
         auto_register_policy_transforms=False,
     )
 
@@ -197,8 +202,10 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     torch.manual_seed(settings.seed)
     env_seed = settings.seed
 
-    # Create the algorithm (networks, loss, optimizer, buffer)
-    evaluator = GreedyEvaluator(
+    # Create the algorithm (networks, loss, optimizer, buffer). The periodic greedy evaluation runs
+    # eval.py's episode runner on a fixed set of worlds (seed + eval_seed_offset) and scores it with
+    # eval.py's metrics, so best.pt is chosen by what eval.py reports.
+    evaluator = EvaluationSet(
         settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device, worlds=worlds
     )
     algo = build_algorithm(settings, obs_shape, action_spec(device), device)
@@ -250,28 +257,29 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     last_path = ckpt_dir / "last.pt"
     next_eval = frames + t.eval_every if t.eval_every else None
     next_ckpt = frames + t.checkpoint_every if t.checkpoint_every else None
-    greedy = algo.greedy()
+    greedy = LearnedPolicy(algo.greedy(), settings.algo.name)  # argmax actions, as eval.py's greedy
     stopped_by = None
 
     def evaluate() -> None:
         nonlocal best, last_eval
-        result = evaluator.run(greedy, image=t.eval_image)
-        last_eval = result.success_rate
+        run = evaluator.run(greedy, record=1 if t.eval_image else 0)
+        m = run.metrics()
+        last_eval = m["success_rate"]
         monitor.scalars(
             {
-                "eval/success_rate": result.success_rate,
-                "eval/collision_rate": result.collision_rate,
-                "eval/episode_reward": result.episode_reward,
-                "eval/episode_length": result.episode_length,
+                "eval/success_rate": m["success_rate"],
+                "eval/collision_rate": m["collision_rate"],
+                "eval/episode_reward": m["average_reward"],
+                "eval/episode_length": m["average_steps"],
             },
             frames,
         )
-        if result.image is not None:
-            monitor.image("eval/episode", result.image, frames)
+        if run.traces:  # the first episode, drawn as eval.py's renders draw it
+            monitor.image("eval/episode", render_episode_image(run.traces[0]), frames)
         # best.pt of *this* run dir: a resumed run writes its own at its first evaluation, then
         # whenever the best over the whole run (the checkpoint's included) improves
-        if best is None or result.success_rate > best or not (ckpt_dir / "best.pt").exists():
-            best = result.success_rate if best is None else max(best, result.success_rate)
+        if best is None or last_eval > best or not (ckpt_dir / "best.pt").exists():
+            best = last_eval if best is None else max(best, last_eval)
             save_checkpoint(ckpt_dir / "best.pt", payload())
 
     try:
@@ -324,6 +332,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             save_checkpoint(last_path, payload())
     finally:
         collector.shutdown()
+        evaluator.close()
         monitor.close()
     if stopped_by:
         log.warning("stopped by %s at frame %d; checkpoint %s", stopped_by, frames, last_path)

@@ -1,0 +1,169 @@
+"""The world pool of :class:`~hybridnav.env.GridNavEnv`: which world each new episode plays.
+
+Resetting an env copies a world out of a pool generated in bulk (:func:`hybridnav.worlds.generate_worlds`),
+so a reset is a gather, not a search. :class:`WorldPool` owns that pool and the seeded order in which its
+worlds are drawn; the env owns what it derives from the worlds (its padded grids) and rebuilds it when
+:meth:`WorldPool.draw` reports a new pool.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import numpy as np
+import torch
+
+from hybridnav.config import WorldSettings
+from hybridnav.worlds import Worlds, generate_worlds
+
+
+class WorldPool:
+    """The worlds an env plays and the seeded order it plays them in.
+
+    **Generated pools** (``worlds=None``): ``map.pool_size`` worlds at a time from
+    :func:`~hybridnav.worlds.generate_worlds`, each pool with its own seed drawn from the env's
+    generator ``rng``. Worlds are drawn from a queue, a seeded random permutation of the pool; each of
+    ``map.pool_reuse`` passes over the pool has a new permutation, then a fresh pool replaces it. With
+    ``map.prefetch`` the pool after the current one is generated in a background thread while the
+    current one is played (torch kernels release the GIL, so it runs on a spare core); its seed is
+    drawn when the thread starts, so the stream of worlds is the same with or without a spare core.
+
+    **A fixed pool** (``worlds`` given: hand-built scenarios, tests, evaluation sets): those worlds,
+    played in order and cycling, never replaced; ``rng`` is not drawn from.
+
+    Draws from ``rng``, in order: the first pool's seed (and the prefetched pool's seed), then the
+    queue's permutation; at each new pass a permutation; at each fresh pool its seed (and the next
+    prefetched one's), then a permutation. The env's own draws (the obstacles') interleave with these,
+    so the env and the pool share ``rng`` and a seed gives one stream of worlds and rollouts.
+
+    Attributes (read them, do not assign):
+        worlds: the pool's worlds (the current pool, then the in-flight worlds kept by :meth:`draw`).
+        size: worlds the queue draws from (the pool itself, without the in-flight copies).
+        fixed: True for given worlds.
+        generation: pools generated so far (0 for the first; a fixed pool stays at 0).
+    """
+
+    def __init__(
+        self,
+        settings: WorldSettings,
+        rng: torch.Generator,
+        *,
+        height: int,
+        width: int,
+        num_obstacles: int,
+        fixed_map: np.ndarray | None = None,
+        device: torch.device | str = "cpu",
+        worlds: Worlds | None = None,
+    ):
+        self.device = torch.device(device)
+        self.height, self.width = height, width
+        self.num_obstacles = num_obstacles
+        self.fixed = worlds is not None
+        self._settings = settings
+        self._rng = rng
+        self._fixed_map = fixed_map
+        self._given: Worlds | None = worlds.to(self.device) if worlds is not None else None
+        self._executor: ThreadPoolExecutor | None = None  # created on the first prefetch
+        self._pending: Future[Worlds] | None = None  # the prefetched next pool, being generated
+        self._queue = torch.zeros(0, dtype=torch.int64, device=self.device)  # pool indices, draw order
+        self._queue_pos = 0  # next queue entry to draw
+        self._passes_left = 0  # passes over this pool after the current one
+        self.generation = -1
+        self.worlds: Worlds
+        self.size = 0
+        self.restart()
+
+    # ------------------------------------------------------------------ drawing
+    def restart(self) -> None:
+        """Start over, as if new (after the env's generator was reseeded): a generated pool drops its
+        prefetched pool and the in-flight worlds and generates a fresh first pool; a fixed pool starts
+        again from its first world."""
+        if self._given is not None:
+            if self.generation < 0:
+                self.worlds = self._given
+                self.size = self._given.size
+                self.generation = 0
+            self._queue = torch.arange(self.size, device=self.device)
+            self._queue_pos = 0
+            return
+        self.cancel_prefetch()
+        self._install(self._next_worlds(), None)
+
+    def draw(self, count: int, in_flight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The pool indices (count,) long of the next ``count`` episodes' worlds.
+
+        All ``count`` come from one pass over the pool: when the current pass cannot serve them, the
+        next pass starts (a new order) or, after ``map.pool_reuse`` passes, a fresh pool replaces this
+        one. The worlds ``in_flight`` (n,) long, pool indices of the episodes still running, are then
+        kept at the end of the new pool: the second value gives their new indices (n,) (None when the
+        pool was not replaced). A fixed pool cycles instead.
+        """
+        moved = None
+        if not self.fixed and self._queue_pos + count > self._queue.numel():
+            if self._passes_left > 0:
+                self._queue = torch.randperm(self.size, generator=self._rng, device=self.device)
+                self._queue_pos = 0
+                self._passes_left -= 1
+            else:
+                moved = self._install(self._next_worlds(), in_flight)
+        steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
+        self._queue_pos += count
+        return self._queue[steps % self._queue.numel()], moved
+
+    def _install(self, fresh: Worlds, in_flight: torch.Tensor | None) -> torch.Tensor | None:
+        """Make ``fresh`` the pool (in-flight worlds appended) and start its first pass."""
+        if in_flight is None:
+            self.worlds = fresh
+            moved = None
+        else:
+            self.worlds = Worlds.cat(fresh, self.worlds.take(in_flight))
+            moved = torch.arange(in_flight.numel(), device=self.device) + fresh.size
+        self.size = fresh.size
+        self._queue = torch.randperm(fresh.size, generator=self._rng, device=self.device)
+        self._queue_pos = 0
+        self._passes_left = self._settings.map.pool_reuse - 1
+        self.generation += 1
+        return moved
+
+    # ------------------------------------------------------------------ generation
+    def _generate(self, seed: int) -> Worlds:
+        s = self._settings
+        gen = torch.Generator(device=self.device)
+        gen.manual_seed(seed)
+        return generate_worlds(
+            s.map.pool_size,
+            self.num_obstacles,
+            gen,
+            height=self.height,
+            width=self.width,
+            density=s.map.static_density if self._fixed_map is None else 0.0,
+            fixed_map=self._fixed_map,
+            device=self.device,
+        )
+
+    def _pool_seed(self) -> int:
+        return int(torch.randint(0, 2**62, (1,), generator=self._rng, device=self.device))
+
+    def _next_worlds(self) -> Worlds:
+        """The next pool: the prefetched one if any, else generated now; with ``map.prefetch`` the
+        generation of the one after it starts in the background."""
+        pending, self._pending = self._pending, None
+        fresh = pending.result() if pending is not None else self._generate(self._pool_seed())
+        if self._settings.map.prefetch:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
+            self._pending = self._executor.submit(self._generate, self._pool_seed())
+        return fresh
+
+    def cancel_prefetch(self) -> None:
+        """Drop the prefetched pool (a generation already running is let finish, then dropped)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.cancel() or pending.result()
+
+    def close(self) -> None:
+        """Drop the prefetched pool and stop the background thread (idempotent)."""
+        self.cancel_prefetch()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
