@@ -1,5 +1,6 @@
 """hybridnav: A* global guidance + RL local planning in grid worlds with moving obstacles."""
 
+from hybridnav.compose import compose
 from hybridnav.maps import load_movingai
 from hybridnav.planning import astar
 
@@ -13,4 +14,4 @@ def make_env(*args, **kwargs):
     return _make_env(*args, **kwargs)
 
 
-__all__ = ["astar", "load_movingai", "make_env", "__version__"]
+__all__ = ["astar", "compose", "load_movingai", "make_env", "__version__"]

@@ -1,0 +1,133 @@
+"""The README as a front page: its quick start runs as written, its links resolve, and its set-up and test
+commands are the ones CI runs."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+README = ROOT / "README.md"
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
+SETUP = 'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[dev]"'
+TEST = "ruff check . && python -m pytest"
+
+
+def section(text: str, heading: str) -> str:
+    """The text under ``## heading`` up to the next heading of the same or a higher level."""
+    m = re.search(rf"^(#+) {re.escape(heading)}\s*$", text, re.M)
+    assert m, f"README has no heading {heading!r}"
+    level = len(m.group(1))
+    rest = text[m.end() :]
+    end = re.search(rf"^#{{1,{level}}} ", rest, re.M)
+    return rest[: end.start()] if end else rest
+
+
+def fenced(text: str, lang: str) -> list[str]:
+    return re.findall(rf"^```{lang}\n(.*?)^```", text, re.M | re.S)
+
+
+def test_quick_start_runs_as_written(tmp_path):
+    blocks = fenced(section(README.read_text(), "Quick start"), "python")
+    assert len(blocks) == 1, "one python block under 'Quick start'"
+    code = blocks[0]
+    assert "/path/to" not in code
+    # The block runs unchanged in a fresh interpreter, outside the repository; then its comments are checked.
+    check = """
+import json
+print("RESULT " + json.dumps({
+    "batch": list(env.batch_size),
+    "obs": list(td_obs_shape),
+    "done_keys": [[str(out["next", k].dtype), list(out["next", k].shape)] for k in ("success", "collision")],
+    "small_batch": list(small.batch_size),
+    "small_obs": list(small.reset()["observation"].shape),
+}))
+"""
+    script = code.replace("td = env.reset()", "td = env.reset(); td_obs_shape = td['observation'].shape", 1)
+    assert script != code, "the quick start resets the env as 'td = env.reset()'"
+    proc = subprocess.run(
+        [sys.executable, "-c", script + check], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    import json
+
+    res = json.loads(next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))[7:])
+    n = res["batch"][0]
+    assert f"num_envs={n}" in code and f"batch_size [{n}]" in code  # what the comments say
+    assert res["obs"] == [n, 6, 15, 15] and f'td["observation"]: ({n}, 6, 15, 15)' in code
+    assert res["done_keys"] == [["torch.bool", [n, 1]]] * 2 and f"# bool ({n}, 1)" in code
+    assert res["small_batch"] == [8] and res["small_obs"] == [8, 6, 15, 15]
+    assert n <= 256, "keep the quick start quick"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a markdown heading."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading.strip().lower())
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    seen: dict[str, int] = {}
+    out = set()
+    for heading in re.findall(r"^#+ (.+?)\s*$", _strip_code(path.read_text(), inline=False), re.M):
+        s = _slug(heading)
+        out.add(s if s not in seen else f"{s}-{seen[s]}")
+        seen[s] = seen.get(s, 0) + 1
+    return out
+
+
+def _strip_code(text: str, inline: bool = True) -> str:
+    text = re.sub(r"^```.*?^```", "", text, flags=re.M | re.S)
+    return re.sub(r"`[^`\n]*`", "", text) if inline else text
+
+
+def _links(path: Path) -> list[str]:
+    return re.findall(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)", _strip_code(path.read_text()))
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_resolve(page):
+    links = _links(page)
+    assert page != README or len(links) >= 10
+    bad = []
+    for link in links:
+        if re.match(r"^[a-z][a-z0-9+.-]*:", link):  # http:, https:, mailto: ...
+            continue
+        target, _, anchor = link.partition("#")
+        path = (page.parent / target).resolve() if target else page
+        if not path.exists():
+            bad.append(f"{link}: no file {path}")
+        elif ROOT.resolve() not in path.parents and path != ROOT.resolve():
+            bad.append(f"{link}: points outside the repository")
+        elif anchor and path.suffix == ".md" and anchor not in _anchors(path):
+            bad.append(f"{link}: no heading #{anchor} in {path.relative_to(ROOT)}")
+    assert not bad, f"{page.relative_to(ROOT)}: " + "; ".join(bad)
+
+
+def test_results_markers_are_where_the_report_can_rewrite_them():
+    for page in (README, ROOT / "docs" / "results.md"):
+        text = page.read_text()
+        opened = re.findall(r"^<!-- results:(\w+) -->$", text, re.M)
+        closed = re.findall(r"^<!-- /results:(\w+) -->$", text, re.M)
+        assert opened and opened == closed, page
+    assert {"table1", "dynamic50"} <= set(re.findall(r"^<!-- results:(\w+) -->$", README.read_text(), re.M))
+
+
+def _ci_command(label: str) -> str:
+    lines = (ROOT / ".ci" / "run").read_text().splitlines()
+    i = lines.index(f"# {label} (README)")
+    return lines[i + 1].strip()
+
+
+def test_setup_and_test_commands_match_ci():
+    text = README.read_text()
+    setup = fenced(section(text, "Set-up"), "bash")
+    tests = fenced(section(text, "Tests"), "bash")
+    assert setup and setup[0].strip() == SETUP == _ci_command("Set-up")
+    assert tests and tests[0].strip() == TEST == _ci_command("Tests")
+    assert "download.pytorch.org/whl/cpu" in section(text, "Set-up")  # the CPU wheel note
