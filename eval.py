@@ -7,11 +7,12 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from hybridnav.cli import user_errors
+from hybridnav.cli import run_main, user_errors
+from hybridnav.compose import VERSION_BASE
 from hybridnav.evaluation import evaluate
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+@hydra.main(config_path="conf", config_name="eval", version_base=VERSION_BASE)
 def main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     with user_errors():  # a bad config value, map or checkpoint: "error: ..." and exit 2
@@ -19,4 +20,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)  # a config Hydra cannot compose: "error: ..." and exit 2 as well

@@ -8,7 +8,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from hybridnav.cli import user_errors
+from hybridnav.cli import run_main, user_errors
+from hybridnav.compose import VERSION_BASE
 from hybridnav.training import train
 from hybridnav.training.sweep import register_resolvers
 
@@ -17,7 +18,7 @@ register_resolvers()  # hydra.sweep.subdir uses ${hybridnav_job_dirname:...}
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143, "SIGUSR2": 140}  # 128 + the signal number
 
 
-@hydra.main(config_path="conf", config_name="config", version_base=None)
+@hydra.main(config_path="conf", config_name="config", version_base=VERSION_BASE)
 def main(cfg: DictConfig) -> float | None:
     with user_errors():  # a bad config value, map or resume file: "error: ..." and exit 2
         result = train(cfg, HydraConfig.get().runtime.output_dir)
@@ -27,4 +28,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)  # a config Hydra cannot compose: "error: ..." and exit 2 as well

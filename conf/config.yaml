@@ -1,5 +1,10 @@
 # Root config. Every group mirrors a module of the package (see README "Configuration").
 defaults:
+  # The schema, hybridnav/config.py::TrainConfig, registered when hybridnav.config is imported (train.py,
+  # eval.py and every module that reads config import it): Hydra rejects unknown keys and wrong types, naming
+  # the key. "optional": a Hydra compose that never imported it still composes, and run_settings() then
+  # applies the same schema to the composed dict.
+  - optional schema@_global_: config
   - map: random
   - env: dynamic
   - guidance: "on"
@@ -13,7 +18,7 @@ defaults:
 # One seed for everything random (maps, start/goal, obstacles, conflict draws, network init).
 seed: 0
 
-# Training loop (hybridnav/training/config.py::TrainSettings documents every field).
+# Training loop (hybridnav/config.py::TrainSettings documents every field).
 train:
   total_frames: 5000000  # env steps (the paper: 5M); rounded up to whole batches
   num_envs: 128  # envs in one batched env (per worker with collector=multi)
@@ -32,7 +37,8 @@ train:
   resume: null  # path of a checkpoint to continue from
   imitation: null  # expert for a warm start before PPO: null (PPO from scratch), reactive, fov_replan
 
-# Imitation warm start (used when train.imitation names an expert; hybridnav/training/imitation.py).
+# Imitation warm start (used when train.imitation names an expert; hybridnav/training/imitation.py;
+# fields: hybridnav/config.py::ImitationSettings).
 imitation:
   rounds: 4  # round 0: the expert drives; later rounds: the learner drives, the expert labels (DAgger)
   frames_per_round: 200000  # labelled states per round

@@ -2,6 +2,8 @@
 # The env groups mirror conf/config.yaml; for policy=ppo/dqn the env config stored in the checkpoint
 # is used instead, except for the groups and keys given on the command line.
 defaults:
+  # The schema, hybridnav/config.py::EvalConfig (as in conf/config.yaml).
+  - optional schema@_global_: eval
   - map: random
   - env: dynamic
   - guidance: "on"

@@ -1,18 +1,44 @@
-"""Typed, validated settings for the environment side of the config tree.
+"""The schema of the config tree (``conf/``): typed settings, registered with Hydra, checked once.
 
-The YAML files under ``conf/`` are composed by Hydra; :func:`env_settings` turns the composed root
-config into frozen dataclasses, checking every value first. A bad value raises ``ValueError`` naming
-the dotted key and the value, before any map is generated.
+Every node that the YAML files under ``conf/`` compose is a frozen dataclass here, and importing this module
+registers them with Hydra's ``ConfigStore``:
+
+* ``schema/config`` (:class:`TrainConfig`) and ``schema/eval`` (:class:`EvalConfig`): the roots of
+  ``conf/config.yaml`` (``train.py``) and ``conf/eval.yaml`` (``eval.py``), first in their defaults lists
+  (``- optional schema@_global_: config``);
+* ``schema/algo/<family>``, ``schema/model/<name>``, ``schema/logger/<name>``: the groups whose keys depend on
+  the option; each option's YAML extends its schema (``- optional /schema/algo@_here_: ppo``, then
+  ``_self_``).
+
+The references are ``optional`` so that a Hydra compose in a process that never imported this module still
+composes (untyped); :func:`typed` applies the same schema afterwards either way.
+
+Hydra then rejects a wrong type (``fov.size=abc``) or an unknown key (``train.epochs=3``, a typo in a YAML
+file) while composing, naming the full key. A config that arrives as a plain dict (a checkpoint's stored
+config, a hand-made dict) gets the same schema through :func:`typed`; a ``+key=value`` override, which
+Hydra force-adds, is rejected there. What a type cannot say (ranges, cross-field rules) is checked once,
+after composition, with the ``check_*`` helpers below: :func:`env_settings` for the env groups,
+:func:`hybridnav.training.config.run_settings` and :func:`hybridnav.evaluation.settings.eval_settings` for
+the rest. Every error is a ``ValueError`` naming the dotted key and the value, before any work starts.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
 
-from omegaconf import DictConfig, OmegaConf
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
+
+if TYPE_CHECKING:
+    import torch
+
+T = TypeVar("T")
 
 MAP_KINDS = ("random", "movingai")
 #: ``env.action_mask``: none (the paper), static (static cells and the map edge), shield (also cells a
@@ -20,14 +46,15 @@ MAP_KINDS = ("random", "movingai")
 ACTION_MASKS = ("none", "static", "shield")
 
 
+# ------------------------------------------------------------------------------------------ env groups
 @dataclass(frozen=True)
 class MapSettings:
     """``map`` group: which static map a world is built on and how worlds are pooled."""
 
     kind: str = "random"  #: ``random`` (a new random map per world) or ``movingai`` (a fixed file)
-    height: int = 50  #: rows H (random maps; read from the file for movingai)
-    width: int = 50  #: columns W
-    static_density: float = 0.2  #: fraction of cells blocked on random maps, in [0, 1)
+    height: int | None = 50  #: rows H (random maps; null for movingai: read from the file)
+    width: int | None = 50  #: columns W
+    static_density: float | None = 0.2  #: fraction of cells blocked on random maps, in [0, 1)
     path: str | None = None  #: MovingAI ``.map`` file (``map=movingai``)
     pool_size: int = 1024  #: worlds generated ahead of time, in one batch
     pool_reuse: int = 1  #: episodes per world before the pool is regenerated (1: a new world each)
@@ -91,6 +118,256 @@ class WorldSettings:
     seed: int = 0
 
 
+def obs_shape(settings: WorldSettings | FovSettings) -> tuple[int, int, int]:
+    """One observation's shape ``(2 * fov.stack, fov.size, fov.size)``: a view and a guidance channel per
+    stacked frame (the env's ``"observation"``, the networks' input, a checkpoint's ``obs_shape``)."""
+    fov = settings.fov if isinstance(settings, WorldSettings) else settings
+    return (2 * fov.stack, fov.size, fov.size)
+
+
+# ------------------------------------------------------------------------------------- training groups
+@dataclass(frozen=True)
+class TrainSettings:
+    """``train`` node: budget, batching, device, evaluation and checkpoint cadence."""
+
+    total_frames: int = 5_000_000  #: env steps to train for (rounded up to whole batches)
+    num_envs: int = 128  #: envs stepped together in one batched env (per worker for ``multi``)
+    frames_per_batch: int = 8192  #: env steps collected between updates (all workers together)
+    device: str = "cpu"  #: ``cpu`` or ``cuda`` / ``cuda:N`` (env, policy and update)
+    collector: str = "single"  #: ``single`` (TorchRL ``Collector``) or ``multi`` (``MultiSyncCollector``)
+    num_workers: int = 2  #: processes for ``collector=multi``
+    num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)
+    eval_every: int = 500_000  #: frames between greedy evaluations (0: only at the end)
+    eval_episodes: int = 256  #: episodes (one per fixed eval world) per evaluation
+    eval_seed_offset: int = 10_000  #: eval worlds use ``seed + eval_seed_offset``, disjoint from training
+    eval_image: bool = True  #: log one rendered eval episode as an image (``eval/episode``)
+    checkpoint_every: int = 500_000  #: frames between ``checkpoints/last.pt`` writes (0: only at the end)
+    log_every: int = 100_000  #: frames between console log lines when no progress bar is shown
+    progress: str = "auto"  #: ``auto`` (bar on a TTY, else log lines), ``bar`` or ``lines``
+    resume: str | None = None  #: checkpoint to continue from (same experiment config required)
+    imitation: str | None = None  #: expert for an imitation warm start before PPO (None: from scratch)
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """``algo`` group for ``ppo`` (tuned default) and ``ppo_paper`` (the paper's optimizer and step)."""
+
+    name: str = "ppo"  #: ``ppo`` or ``ppo_paper``
+    optimizer: str = "adam"  #: ``adam`` or ``rmsprop``
+    lr: float = 3e-4  #: learning rate
+    gamma: float = 0.99  #: discount
+    gae_lambda: float = 0.95  #: GAE lambda
+    clip_epsilon: float = 0.2  #: PPO ratio clip
+    epochs: int = 4  #: passes over each batch
+    minibatch_size: int = 1024  #: frames per gradient step
+    entropy_coef: float = 0.01  #: entropy bonus weight
+    critic_coef: float = 0.5  #: value loss weight
+    critic_loss: str = "smooth_l1"  #: ``l2``, ``smooth_l1`` or ``l1``
+    normalize_advantage: bool = True  #: standardise advantages per minibatch
+    max_grad_norm: float | None = 0.5  #: gradient clipping (None: off)
+    reward_scale: float = 0.01  #: rewards are multiplied by this for the loss only (logs stay raw)
+    anneal_lr: bool = False  #: learning rate falls linearly from ``lr`` to 0 over the frame budget
+    ortho_init: bool = False  #: orthogonal init (gain sqrt 2; output layers 0.01 actor, 1 critic)
+
+
+@dataclass(frozen=True)
+class DQNSettings:
+    """``algo`` group for ``dqn``: the paper's epsilon-greedy / RMSprop reading, double DQN."""
+
+    name: str = "dqn"
+    optimizer: str = "rmsprop"  #: ``adam`` or ``rmsprop``
+    lr: float = 3e-5  #: learning rate
+    gamma: float = 0.99  #: discount
+    eps_start: float = 1.0  #: initial exploration rate
+    eps_end: float = 0.1  #: final exploration rate
+    eps_frames: int = 500_000  #: frames over which epsilon decays linearly
+    buffer_size: int = 100_000  #: replay capacity (transitions)
+    batch_size: int = 256  #: transitions per gradient step
+    updates_per_batch: int = 32  #: gradient steps per collected batch
+    learning_starts: int = 10_000  #: frames collected before the first update
+    loss_function: str = "smooth_l1"  #: TD loss: ``l2``, ``smooth_l1`` or ``l1``
+    double_dqn: bool = True  #: select with the online net, evaluate with the target net
+    target_update: str = "hard"  #: ``hard`` (copy every ``target_update_interval`` updates) or ``soft``
+    target_update_interval: int = 1000  #: gradient steps between hard target copies
+    tau: float = 0.005  #: soft update rate (target <- (1 - tau) target + tau online)
+    max_grad_norm: float | None = 10.0  #: gradient clipping (None: off)
+    reward_scale: float = 0.01  #: rewards are multiplied by this for the loss only (logs stay raw)
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """``model`` group: ``mlp`` (the paper's flatten -> Linear(hidden) -> ReLU -> Linear) or ``cnn``
+    (3x3 convolutions first, :class:`hybridnav.models.CNN`)."""
+
+    name: str = "mlp"
+    hidden: int = 128  #: hidden width (the paper: 128)
+    #: ``cnn`` only (null for ``mlp``): output channels of each 3x3 convolution, in order
+    channels: list[int] | None = None
+    #: ``cnn`` only (null for ``mlp``): stride (1 or 2) of each convolution, as many as ``channels``
+    strides: list[int] | None = None
+
+
+@dataclass(frozen=True)
+class MLPSchema:
+    """Schema of ``model=mlp`` (``conf/model/mlp.yaml``): the keys an MLP is built from."""
+
+    name: str = "mlp"
+    hidden: int = 128
+
+
+@dataclass(frozen=True)
+class CNNSchema:
+    """Schema of ``model=cnn`` (``conf/model/cnn.yaml``)."""
+
+    name: str = "cnn"
+    hidden: int = 128
+    channels: list[int] = field(default_factory=lambda: [16, 32])
+    strides: list[int] = field(default_factory=lambda: [2, 1])
+
+
+@dataclass(frozen=True)
+class TensorboardSettings:
+    """``logger=tensorboard`` (the default): TensorBoard event files in the run directory."""
+
+    name: str = "tensorboard"
+    flush_secs: int = 30  #: how often the event writer flushes to disk
+
+
+@dataclass(frozen=True)
+class CSVSettings:
+    """``logger=csv``: one CSV file per scalar (``<run>/csv/scalars/<tag>.csv``), PNG images, text."""
+
+    name: str = "csv"
+
+
+@dataclass(frozen=True)
+class WandbSettings:
+    """``logger=wandb``: a Weights & Biases run (needs ``pip install wandb``), files in the run dir."""
+
+    name: str = "wandb"
+    project: str = "hybridnav"  #: W&B project
+    entity: str | None = None  #: W&B team or user (None: your default entity)
+    group: str | None = None  #: W&B run group, e.g. one per sweep (None: none)
+    mode: str = "online"  #: ``online``, ``offline`` (sync later with ``wandb sync``) or ``disabled``
+
+
+#: ``logger`` group: the settings (and schema) of each option.
+LoggerSettings = TensorboardSettings | CSVSettings | WandbSettings
+LOGGERS: dict[str, type] = {"tensorboard": TensorboardSettings, "csv": CSVSettings, "wandb": WandbSettings}
+WANDB_MODES = ("online", "offline", "disabled")
+
+
+@dataclass(frozen=True)
+class ImitationSettings:
+    """``imitation`` node: how the warm start runs (used only when ``train.imitation`` names an expert)."""
+
+    rounds: int = 4  #: data-collection rounds; round 0 the expert drives, later the learner (DAgger)
+    frames_per_round: int = 200_000  #: labelled states collected per round
+    epochs: int = 2  #: passes over all the data gathered so far, after each round
+    minibatch_size: int = 1024  #: states per gradient step
+    lr: float = 1e-3  #: Adam learning rate of the cloning loss
+    num_envs: int = 256  #: envs stepped together while collecting
+    critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
+    dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)
+
+
+# ---------------------------------------------------------------------------------------- eval groups
+@dataclass(frozen=True)
+class EvalSettings:
+    """``eval`` node of ``conf/eval.yaml``."""
+
+    episodes: int = 500  #: episodes to run (one world each), >= 1
+    seed: int = 12345  #: seed of the evaluation worlds; keep it apart from training seeds
+    num_envs: int = 32  #: envs stepped together (capped at the episode count)
+    pool_size: int = 500  #: worlds generated at once; more episodes run in pools seeded seed, seed+1, ...
+    render: int = 0  #: write GIF + final-frame PNG of the first ``render`` episodes (0 = none)
+    fps: float = 8.0  #: frames per second of the GIFs
+    trail: int = 3  #: cells of each moving obstacle's past drawn as a fading trail
+    max_frames: int = 300  #: longer episodes are subsampled to this many GIF frames
+    cell_px: int | None = None  #: pixels per cell in pictures; null = fit the map into ~560 px
+    progress: bool = True  #: show a tqdm progress bar
+    device: str = "cpu"  #: torch device for the env and the policy
+    #: learned policies: ``greedy`` (argmax) or ``sample`` (draw from the actor's distribution,
+    #: torch's RNG seeded from ``seed``); classical policies take ``greedy`` only
+    actions: str = "greedy"
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """``policy`` group of ``conf/eval.yaml``."""
+
+    name: str = "astar"  #: one of :data:`hybridnav.evaluation.policies.POLICIES`
+
+
+# -------------------------------------------------------------------------------------------- roots
+#: ``algo`` group: the schema of each learner family (``ppo`` and ``ppo_paper`` share ``ppo``); which
+#: algorithm name belongs to which family is :data:`hybridnav.training.algorithms.ALGORITHMS`.
+ALGO_SCHEMAS: dict[str, type] = {"ppo": PPOSettings, "dqn": DQNSettings}
+#: ``model`` group: the schema of each option (the networks: :data:`hybridnav.models.MODELS`).
+MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSchema, "cnn": CNNSchema}
+
+
+@dataclass
+class TrainConfig:
+    """Root of ``conf/config.yaml`` (``train.py``), ConfigStore ``schema/config``."""
+
+    map: MapSettings = field(default_factory=MapSettings)
+    env: EnvSettings = field(default_factory=EnvSettings)
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    reward: RewardSettings = field(default_factory=RewardSettings)
+    fov: FovSettings = field(default_factory=FovSettings)
+    algo: Any = MISSING  #: typed by the option's schema (``schema/algo/*``)
+    model: Any = MISSING  #: ``schema/model/*``
+    logger: Any = MISSING  #: ``schema/logger/*``
+    train: TrainSettings = field(default_factory=TrainSettings)
+    imitation: ImitationSettings = field(default_factory=ImitationSettings)
+    seed: int = 0
+
+
+@dataclass
+class EvalConfig:
+    """Root of ``conf/eval.yaml`` (``eval.py``), ConfigStore ``schema/eval``."""
+
+    map: MapSettings = field(default_factory=MapSettings)
+    env: EnvSettings = field(default_factory=EnvSettings)
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    reward: RewardSettings = field(default_factory=RewardSettings)
+    fov: FovSettings = field(default_factory=FovSettings)
+    policy: PolicySettings = field(default_factory=PolicySettings)
+    checkpoint: str | None = None  #: trained model for policy=ppo / dqn
+    eval: EvalSettings = field(default_factory=EvalSettings)
+    seed: int = 0
+
+
+def _schema_node(cls: type) -> DictConfig:
+    """``cls`` as a typed OmegaConf node that config can be merged into (frozen dataclasses give read-only
+    nodes; the settings objects stay frozen, the schema nodes must not)."""
+    node = OmegaConf.structured(cls)
+
+    def thaw(n: DictConfig) -> None:
+        OmegaConf.set_readonly(n, False)
+        for key in n:
+            if not OmegaConf.is_missing(n, key) and isinstance(n[key], DictConfig):
+                thaw(n[key])
+
+    thaw(node)
+    return node
+
+
+def register_schemas() -> None:
+    """Register every schema node with Hydra's ConfigStore (idempotent; run when this module is imported)."""
+    cs = ConfigStore.instance()
+    cs.store(group="schema", name="config", node=_schema_node(TrainConfig))
+    cs.store(group="schema", name="eval", node=_schema_node(EvalConfig))
+    for group, table in (("algo", ALGO_SCHEMAS), ("model", MODEL_SCHEMAS), ("logger", LOGGERS)):
+        for name, cls in table.items():
+            cs.store(group=f"schema/{group}", name=name, node=_schema_node(cls))
+
+
+register_schemas()
+
+
+# ----------------------------------------------------------------------------- typed nodes and errors
 def config_node(cfg: Any, name: str) -> dict:
     """The node ``name`` of a composed config as a plain dict ({} when absent)."""
     node = cfg.get(name) if cfg is not None else None
@@ -98,110 +375,190 @@ def config_node(cfg: Any, name: str) -> dict:
         return {}
     if isinstance(node, DictConfig):
         node = OmegaConf.to_container(node, resolve=True)
-    if not isinstance(node, dict):
+    if not isinstance(node, Mapping):
         raise ValueError(f"config key '{name}' must be a mapping, got {node!r}")
-    return node
+    return dict(node)
 
 
-def build_section(cls: type, name: str, node: dict) -> Any:
-    """``cls(**node)``, rejecting keys ``cls`` does not declare with the dotted key named."""
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(node) - known)
-    if unknown:
-        raise ValueError(f"unknown config key '{name}.{unknown[0]}' (known: {sorted(known)})")
-    return cls(**node)
+def typed(cls: type[T], key: str, node: Any) -> T:
+    """The config node ``key`` (a mapping, a ``DictConfig`` or None) as a ``cls``, checked against the same
+    schema Hydra uses: unknown keys and values of the wrong type raise ``ValueError`` naming the key."""
+    if node is None:
+        node = {}
+    if isinstance(node, DictConfig):
+        node = OmegaConf.to_container(node, resolve=True)
+    if not isinstance(node, Mapping):
+        raise ValueError(f"config key '{key}' must be a mapping, got {node!r}")
+    try:
+        merged = OmegaConf.merge(_schema_node(cls), dict(node))
+    except OmegaConfBaseException as err:
+        raise ValueError(config_error_message(err, key)) from err
+    return cls(**OmegaConf.to_container(merged, resolve=True))
 
 
-def _section(cfg: Any, name: str, cls: type) -> Any:
-    return build_section(cls, name, config_node(cfg, name))
+_EXPECTED = (  # OmegaConf's words for a node type -> ours
+    ("Integer", "an integer"),
+    ("Float", "a number"),
+    ("valid bool", "true or false"),
+    ("to string", "a string"),
+    ("ListConfig", "a list"),
+)
 
 
-def _check_type(key: str, value: Any, kind: type | tuple[type, ...], allow_none: bool = False) -> None:
+def _describe(hint: Any) -> str | None:
+    """A type annotation in words: ``int | None`` -> ``an integer or null``."""
+    args = typing.get_args(hint)
+    if type(None) in args:
+        inner = [a for a in args if a is not type(None)]
+        word = _describe(inner[0]) if len(inner) == 1 else None
+        return f"{word} or null" if word else None
+    if typing.get_origin(hint) is list:
+        item = _describe(args[0]) if args else None
+        return f"a list of {item.split(' ', 1)[1]}s" if item and item.startswith("a") else "a list"
+    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(hint)
+
+
+def config_error_message(err: OmegaConfBaseException, prefix: str = "") -> str:
+    """One line for an OmegaConf error raised while merging into a schema (by :func:`typed`, or by Hydra while
+    composing): ``config key 'fov.size' must be an integer, got 'abc'``, ``unknown config key 'train.x' ...``.
+
+    Args:
+        err: the error; its ``full_key`` is relative to the node that was merged into.
+        prefix: the dotted key of that node (``"fov"``), ``""`` for the root.
+    """
+    full = err.full_key or ""
+    key = f"{prefix}.{full}" if prefix and full else (full or prefix)
+    owner = err.object_type if is_dataclass(err.object_type) else None
+    if isinstance(err, (ConfigKeyError, ConfigAttributeError)):
+        known = f" (known: {[f.name for f in fields(owner)]})" if owner is not None else ""
+        return f"unknown config key '{key}'{known}"
+    text = str(err.msg or err).strip()
+    first = text.splitlines()[0] if text else type(err).__name__
+    if isinstance(err, ValidationError):
+        must = None
+        if owner is not None and isinstance(err.key, str):
+            must = _describe(typing.get_type_hints(owner).get(err.key))
+        if must is None:
+            must = next((ours for theirs, ours in _EXPECTED if theirs in first), None)
+        if must is not None:
+            return f"config key '{key}' must be {must}, got {err.value!r}"
+    return f"config key '{key}': {first}"
+
+
+# ------------------------------------------------------------------------ range and cross-field checks
+def fail(key: str, must: str, value: Any) -> NoReturn:
+    """Raise the one error shape: ``config key '<key>' must be <must>, got <value>``."""
+    raise ValueError(f"config key '{key}' must be {must}, got {value!r}")
+
+
+def check_at_least(key: str, value: int | None, low: int, allow_none: bool = False) -> None:
+    """``value >= low`` (None passes with ``allow_none``)."""
     if value is None and allow_none:
         return
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+    if value is None or value < low:
+        fail(key, f">= {low}", value)
+
+
+def check_number(
+    key: str,
+    value: float | None,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    strict_low: bool = False,
+    allow_none: bool = False,
+) -> None:
+    """A finite number in ``[low, high]`` (``(low, high]`` with ``strict_low``); None passes with
+    ``allow_none``."""
+    if value is None and allow_none:
         return
-    if isinstance(value, bool) and kind is not bool:
-        raise ValueError(f"config key '{key}' must be {getattr(kind, '__name__', kind)}, got {value!r}")
-    if not isinstance(value, kind):
-        raise ValueError(f"config key '{key}' must be {getattr(kind, '__name__', kind)}, got {value!r}")
+    if value is None or not math.isfinite(value):
+        fail(key, "a finite number", value)
+    if low is not None and (value <= low if strict_low else value < low):
+        fail(key, f"{'>' if strict_low else '>='} {low}", value)
+    if high is not None and value > high:
+        fail(key, f"<= {high}", value)
+
+
+def check_fraction(key: str, value: float | None, closed: bool = False) -> None:
+    """A fraction in ``[0, 1)`` (``[0, 1]`` when ``closed``)."""
+    if value is None or not (0.0 <= value <= 1.0 if closed else 0.0 <= value < 1.0):
+        fail(key, "in [0, 1]" if closed else "in [0, 1)", value)
+
+
+def check_choice(key: str, value: Any, choices: tuple[str, ...] | Mapping[str, Any]) -> None:
+    """``value`` is one of ``choices`` (a tuple of names, or a table keyed by them)."""
+    choices = tuple(choices)
+    if value not in choices:
+        fail(key, f"one of {choices}", value)
+
+
+def check_device(key: str, device: str) -> torch.device:
+    """Parse ``device`` (``cpu``, ``cuda``, ``cuda:N``); CUDA without CUDA is an error naming ``key``."""
+    import torch  # here, not at the top: the schema module stays importable without loading torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"config key '{key}' must be 'cpu' or 'cuda[:N]', got {device!r}") from err
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"config key '{key}' must be 'cpu' or 'cuda[:N]', got {device!r}")
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"config key '{key}' is {device!r} but CUDA is not available on this machine")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"config key '{key}' is {device!r} but only {torch.cuda.device_count()} CUDA device(s) exist"
+            )
+    return dev
 
 
 def env_settings(cfg: Any) -> WorldSettings:
-    """Validate the composed root config and return typed settings.
+    """Validate the env part of a composed root config (or of a plain dict) and return typed settings.
 
     Raises:
         ValueError: naming the dotted key and the bad value.
         FileNotFoundError: when ``map.path`` does not exist.
     """
-    m = _section(cfg, "map", MapSettings)
-    e = _section(cfg, "env", EnvSettings)
-    g = _section(cfg, "guidance", GuidanceSettings)
-    r = _section(cfg, "reward", RewardSettings)
-    f = _section(cfg, "fov", FovSettings)
+    m = typed(MapSettings, "map", config_node(cfg, "map"))
+    e = typed(EnvSettings, "env", config_node(cfg, "env"))
+    g = typed(GuidanceSettings, "guidance", config_node(cfg, "guidance"))
+    r = typed(RewardSettings, "reward", config_node(cfg, "reward"))
+    f = typed(FovSettings, "fov", config_node(cfg, "fov"))
     seed = cfg.get("seed", 0) if cfg is not None else 0
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        fail("seed", "an integer", seed)
 
-    _check_type("map.prefetch", m.prefetch, bool)
-    if m.kind not in MAP_KINDS:
-        raise ValueError(f"config key 'map.kind' must be one of {MAP_KINDS}, got {m.kind!r}")
-    for key in ("pool_size", "pool_reuse"):
-        v = getattr(m, key)
-        _check_type(f"map.{key}", v, int)
-        if v < 1:
-            raise ValueError(f"config key 'map.{key}' must be >= 1, got {v!r}")
+    check_choice("map.kind", m.kind, MAP_KINDS)
+    check_at_least("map.pool_size", m.pool_size, 1)
+    check_at_least("map.pool_reuse", m.pool_reuse, 1)
     if m.kind == "random":
-        for key in ("height", "width"):
-            v = getattr(m, key)
-            _check_type(f"map.{key}", v, int)
-            if v < 2:
-                raise ValueError(f"config key 'map.{key}' must be >= 2, got {v!r}")
-        _check_type("map.static_density", m.static_density, float)
-        if not 0.0 <= m.static_density < 1.0:
-            raise ValueError(f"config key 'map.static_density' must be in [0, 1), got {m.static_density!r}")
+        check_at_least("map.height", m.height, 2)
+        check_at_least("map.width", m.width, 2)
+        check_fraction("map.static_density", m.static_density)
     else:
         if m.path in (None, "", "???"):
             raise ValueError("config key 'map.path' must name a MovingAI .map file for map=movingai")
         if not Path(m.path).is_file():
             raise FileNotFoundError(f"config key 'map.path': map file not found: {m.path}")
 
-    _check_type("env.dynamic_density", e.dynamic_density, float)
-    if not 0.0 <= e.dynamic_density < 1.0:
-        raise ValueError(f"config key 'env.dynamic_density' must be in [0, 1), got {e.dynamic_density!r}")
-    _check_type("env.p_wait", e.p_wait, float)
-    if not 0.0 <= e.p_wait <= 1.0:
-        raise ValueError(f"config key 'env.p_wait' must be in [0, 1], got {e.p_wait!r}")
-    _check_type("env.collision_ends_episode", e.collision_ends_episode, bool)
-    _check_type("env.max_steps", e.max_steps, int, allow_none=True)
+    check_fraction("env.dynamic_density", e.dynamic_density)
+    check_fraction("env.p_wait", e.p_wait, closed=True)
     if e.max_steps is not None and e.max_steps < 1:
-        raise ValueError(f"config key 'env.max_steps' must be >= 1 (or null for H*W), got {e.max_steps!r}")
-    if e.action_mask not in ACTION_MASKS:
-        raise ValueError(f"config key 'env.action_mask' must be one of {ACTION_MASKS}, got {e.action_mask!r}")
+        fail("env.max_steps", ">= 1 (or null for H*W)", e.max_steps)
+    check_choice("env.action_mask", e.action_mask, ACTION_MASKS)
 
-    _check_type("guidance.observe", g.observe, bool)
-    _check_type("guidance.reward", g.reward, bool)
-    _check_type("guidance.replan", g.replan, bool)
     if g.replan and not (g.observe or g.reward):
         raise ValueError(
             "config key 'guidance.replan' is true but the guidance is off (guidance.observe and "
             "guidance.reward are false): there is no guidance to re-anchor; use guidance=on or replan=false"
         )
     for key in ("r1", "r2", "r3", "r_collision", "r_terminal"):
-        v = getattr(r, key)
-        _check_type(f"reward.{key}", v, float)
-        if not math.isfinite(v):
-            raise ValueError(f"config key 'reward.{key}' must be finite, got {v!r}")
+        check_number(f"reward.{key}", getattr(r, key))
 
-    _check_type("fov.size", f.size, int)
     if f.size < 3 or f.size % 2 == 0:
-        raise ValueError(f"config key 'fov.size' must be odd and >= 3, got {f.size!r}")
-    _check_type("fov.moving_value", f.moving_value, float)
+        fail("fov.size", "odd and >= 3", f.size)
     if not math.isfinite(f.moving_value) or f.moving_value in (0.0, 1.0):
-        raise ValueError(
-            f"config key 'fov.moving_value' must be finite and differ from free (0) and static (1), "
-            f"got {f.moving_value!r}"
-        )
-    _check_type("fov.stack", f.stack, int)
-    if f.stack < 1:
-        raise ValueError(f"config key 'fov.stack' must be >= 1, got {f.stack!r}")
-    _check_type("seed", seed, int)
+        fail("fov.moving_value", "finite and differ from free (0) and static (1)", f.moving_value)
+    check_at_least("fov.stack", f.stack, 1)
     return WorldSettings(map=m, env=e, guidance=g, reward=r, fov=f, seed=int(seed))

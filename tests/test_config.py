@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 from hydra.errors import ConfigCompositionException
 
+from hybridnav.cli import composition_error_message
+from hybridnav.config import env_settings, obs_shape
 from hybridnav.env import make_env
 
 from conftest import compose_cfg
@@ -27,9 +29,10 @@ from conftest import compose_cfg
         ("map.pool_reuse=0", r"map\.pool_reuse.*0"),
         ("reward.r1=nan", r"reward\.r1"),
         ("map.kind=hexagonal", r"map\.kind.*hexagonal"),
-        ("env.collision_ends_episode=maybe", r"env\.collision_ends_episode.*maybe"),
-        ("+env.speed=2", r"env\.speed"),
-        ("fov.size=abc", r"fov\.size.*abc"),
+        (
+            "+env.speed=2",
+            r"unknown config key 'env\.speed'",
+        ),  # Hydra force-adds a "+" key; the schema refuses
     ],
 )
 def test_bad_values_name_the_key_and_value(override, match):
@@ -37,9 +40,70 @@ def test_bad_values_name_the_key_and_value(override, match):
         make_env(compose_cfg(override), num_envs=1)
 
 
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        (
+            "env.collision_ends_episode=maybe",
+            "config key 'env.collision_ends_episode' must be true or false, got 'maybe'",
+        ),
+        ("fov.size=abc", "config key 'fov.size' must be an integer, got 'abc'"),
+        ("map.height=2.5", "config key 'map.height' must be an integer or null, got 2.5"),
+        ("reward.r1=[1]", "config key 'reward.r1' must be a number, got [1]"),
+        ("env.speed=2", "unknown config key 'env.speed' (known: ['name', 'dynamic_density', 'p_wait', "),
+        ("eval.episodes=many", "config key 'eval.episodes' must be an integer, got 'many'"),
+    ],
+)
+def test_wrong_types_and_unknown_keys_are_rejected_by_hydra_with_the_full_key(override, message):
+    """The schema (hybridnav/config.py) is Hydra's: composing fails, and the CLI's one line names the key."""
+    with pytest.raises(ConfigCompositionException) as info:
+        compose_cfg(override, config_name="eval" if override.startswith("eval.") else "config")
+    assert composition_error_message(info.value).startswith(message)
+
+
+@pytest.mark.parametrize(
+    ("node", "message"),
+    [
+        ({"fov": {"size": "abc"}}, "config key 'fov.size' must be an integer, got 'abc'"),
+        ({"env": {"speed": 2}}, "unknown config key 'env.speed'"),
+        ({"map": {"prefetch": "maybe"}}, "config key 'map.prefetch' must be true or false, got 'maybe'"),
+        ({"map": {"height": None}}, "config key 'map.height' must be >= 2, got None"),
+        ({"map": [1, 2]}, "config key 'map' must be a mapping, got [1, 2]"),
+        ({"seed": 1.5}, "config key 'seed' must be an integer, got 1.5"),
+    ],
+)
+def test_a_plain_dict_gets_the_same_schema(node, message):
+    """A stored or hand-made config (no Hydra) is checked against the same dataclasses."""
+    with pytest.raises(ValueError) as info:
+        env_settings(node)
+    assert str(info.value).startswith(message)
+
+
+def test_both_roots_are_typed_by_their_schema():
+    """The optional schema references in conf/ resolve (a typo there would silently drop the schema)."""
+    from omegaconf import OmegaConf
+
+    from hybridnav.config import EvalConfig, FovSettings, MapSettings, PolicySettings, TrainConfig
+
+    cfg = compose_cfg()
+    assert OmegaConf.get_type(cfg) is TrainConfig and OmegaConf.get_type(cfg.map) is MapSettings
+    ev = compose_cfg(config_name="eval")
+    assert OmegaConf.get_type(ev) is EvalConfig and OmegaConf.get_type(ev.policy) is PolicySettings
+    assert OmegaConf.get_type(compose_cfg("map=movingai", "fov=paper").fov) is FovSettings
+
+
+def test_the_defaults_are_the_dataclass_defaults():
+    s = env_settings({})
+    assert s == env_settings(compose_cfg())
+    assert obs_shape(s) == obs_shape(s.fov) == (6, 15, 15)
+
+
 def test_unknown_group_option_is_rejected_by_hydra():
-    with pytest.raises(ConfigCompositionException, match="hexagonal"):
+    with pytest.raises(ConfigCompositionException, match="hexagonal") as info:
         compose_cfg("map=hexagonal")
+    assert composition_error_message(info.value) == (
+        "unknown option map=hexagonal (config group 'map' has: movingai, random)"
+    )
 
 
 def test_map_too_small_or_too_dense_for_the_obstacles():

@@ -1,6 +1,7 @@
 """eval.py end to end through the real Hydra CLI, the report, real maps, and every bad-input case."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -123,6 +124,25 @@ def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
     assert "Traceback" not in proc.stderr and "weights_only=False" not in proc.stderr
 
 
+@pytest.mark.parametrize(
+    "args, line",
+    [
+        (
+            ("policy=greedy",),
+            "error: unknown option policy=greedy (config group 'policy' has: astar, astar_replan, dqn, "
+            "fov_replan, ppo, random, reactive)",
+        ),
+        (("eval.episodes=many",), "error: config key 'eval.episodes' must be an integer, got 'many'"),
+    ],
+    ids=["unknown-policy", "wrong-type"],
+)
+def test_cli_config_that_does_not_compose_is_one_line_and_exit_2(tmp_path, args, line):
+    proc = run_cli("eval.py", *args, f"hydra.run.dir={tmp_path / 'x'}")
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert [x for x in proc.stderr.splitlines() if x.strip()] == [line]
+    assert not (tmp_path / "x").exists()
+
+
 def test_movingai_map(tmp_path):
     path = ROOT / "data" / "movingai" / "maze-32-32-2.map"
     cfg = compose_eval("policy=astar_replan", "map=movingai", f"map.path={path}", "eval.episodes=4")
@@ -218,6 +238,7 @@ def _tiny_movingai(tmp: Path) -> str:
         (("map=movingai", "map.path=/no/such.map"), FileNotFoundError, r"'map\.path'.*/no/such\.map"),
         (("+eval.episode=3",), ValueError, r"unknown config key 'eval\.episode'"),
         (("policy.name=greedy",), ValueError, r"'policy\.name' must be one of"),
+        (("eval.device=tpu",), ValueError, r"'eval\.device' must be 'cpu' or 'cuda\[:N\]', got 'tpu'"),
         (
             ("eval.actions=argmax",),
             ValueError,
@@ -240,6 +261,7 @@ def _tiny_movingai(tmp: Path) -> str:
         "missing-map",
         "typo-key",
         "unknown-policy",
+        "unknown-device",
         "unknown-actions",
         "sample-classical",
         "sample-dqn",
@@ -272,3 +294,42 @@ def test_merge_env_config_group_selection_and_key_overrides():
     assert merged["map"] == composed["map"]  # group selected on the command line: the composed group
     assert merged["env"] == {"p_wait": 0.5, "x": 2}  # one key overridden, the rest as trained
     assert merged["fov"] == {"size": 15}
+
+
+@pytest.mark.parametrize("actions", ["greedy", "sample"])
+def test_a_checkpoint_is_read_once(checkpoint, tmp_path, monkeypatch, actions):
+    reads = []
+    load = torch.load
+
+    def counting_load(f, *args, **kwargs):
+        reads.append(f)
+        return load(f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "load", counting_load)
+    overrides = ["policy=ppo", f"checkpoint={checkpoint}", "eval.episodes=2", f"eval.actions={actions}"]
+    evaluate(compose_eval(*overrides), tmp_path, overrides=overrides, echo=False)
+    assert len(reads) == 1, reads
+
+
+def test_outputs_are_written_atomically(tmp_path, monkeypatch):
+    """eval.json, episodes.csv and every render reach their names by os.replace of a finished temporary
+    file in the same directory (a reader never sees half a file); no temporary file is left."""
+    replaced = []
+    replace = os.replace
+
+    def recording_replace(src, dst, *args, **kwargs):
+        assert Path(src).parent == Path(dst).parent and Path(src).stat().st_size > 0
+        replaced.append(Path(dst))
+        return replace(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", recording_replace)
+    cfg = compose_eval("policy=astar", *TINY_MAP, "eval.episodes=3", "eval.render=2")
+    evaluate(cfg, tmp_path, echo=False)
+    renders = [tmp_path / "renders" / f"episode_{i:04d}{ext}" for i in range(2) for ext in (".gif", ".png")]
+    assert sorted(replaced) == sorted([tmp_path / "eval.json", tmp_path / "episodes.csv", *renders])
+    assert json.loads((tmp_path / "eval.json").read_text())["episodes"] == 3
+    assert len(read_episodes_csv(tmp_path / "episodes.csv")) == 3
+    for path in renders:
+        with Image.open(path) as img:
+            assert img.format == path.suffix[1:].upper()
+    assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]

@@ -2,17 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
 from tensordict import TensorDict
 
+from hybridnav.cli import composition_error_message
+from hybridnav.compose import VERSION_BASE
+from hybridnav.config import ALGO_SCHEMAS, LOGGERS, MODEL_SCHEMAS, ModelSettings
 from hybridnav.training import DivergedError, run_settings, train
+from hybridnav.training.algorithms import ALGORITHMS, DQN_NAMES, PPO_NAMES
 from hybridnav.training.metrics import EpisodeTracker
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
+ROOT = Path(CONF).parent
 TINY = [
     "map.height=10",
     "map.width=10",
@@ -29,7 +40,7 @@ TINY = [
 
 
 def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base=None):
+    with initialize_config_dir(config_dir=CONF, version_base=VERSION_BASE):
         return compose("config", overrides=list(overrides))
 
 
@@ -70,6 +81,119 @@ def test_defaults_validate_and_follow_the_paper():
 def test_bad_values_name_the_key(override, key):
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
         run_settings(compose_cfg(override))
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("train.num_envs=abc", "config key 'train.num_envs' must be an integer, got 'abc'"),
+        ("algo.lr=fast", "config key 'algo.lr' must be a number, got 'fast'"),
+        ("algo.eps_start=0.5", "unknown config key 'algo.eps_start' (known: ['name', 'optimizer', "),
+        ("model.hidden=1.5", "config key 'model.hidden' must be an integer, got 1.5"),
+        ("model.channels=[8]", "unknown config key 'model.channels' (known: ['name', 'hidden'])"),
+        ("model.channels=[8,x]", "config key 'model.channels[1]' must be an integer, got 'x'"),
+        ("train.epochs=3", "unknown config key 'train.epochs' (known: ['total_frames', "),
+        ("imitation.rounds=some", "config key 'imitation.rounds' must be an integer, got 'some'"),
+        ("train.resume=[1]", "config key 'train.resume' must be a string or null, got [1]"),
+        ("logger.flush_secs=soon", "config key 'logger.flush_secs' must be an integer, got 'soon'"),
+    ],
+)
+def test_hydra_rejects_wrong_types_and_unknown_keys_naming_the_full_key(override, message):
+    overrides = ["model=cnn", override] if "channels" in override and "," in override else [override]
+    with pytest.raises(ConfigCompositionException) as info:
+        compose_cfg(*overrides)
+    assert composition_error_message(info.value).startswith(message)
+
+
+def test_every_group_option_composes_and_validates():
+    from omegaconf import OmegaConf
+
+    for group, table in (("algo", ALGO_SCHEMAS), ("model", MODEL_SCHEMAS), ("logger", LOGGERS)):
+        for path in (ROOT / "conf" / group).glob("*.yaml"):  # each option extends its schema
+            schema = table[ALGORITHMS[path.stem].family] if group == "algo" else table[path.stem]
+            assert OmegaConf.get_type(compose_cfg(f"{group}={path.stem}")[group]) is schema, path
+    for name, spec in ALGORITHMS.items():
+        algo = run_settings(compose_cfg(f"algo={name}")).algo
+        assert algo.name == name and type(algo) is spec.settings
+    assert run_settings(compose_cfg("model=cnn")).model == ModelSettings("cnn", 128, [16, 32], [2, 1])
+    assert run_settings(compose_cfg("logger=csv")).logger.name == "csv"
+    for group, option in [("env", "static"), ("guidance", "off"), ("guidance", "on"), ("map", "random")]:
+        run_settings(compose_cfg(f"{group}={option}"))
+    s = run_settings(compose_cfg("env=static", "guidance=off"))
+    assert s.world.env.dynamic_density == 0.0 and not s.world.guidance.observe
+
+
+def test_one_table_of_names_per_group():
+    """The option files of conf/, the schemas and the name tables agree."""
+    from hybridnav.models import MODEL_KEYS, MODELS
+
+    def options(group: str) -> set[str]:
+        return {p.stem for p in (ROOT / "conf" / group).glob("*.yaml")}
+
+    assert options("algo") == set(ALGORITHMS) and PPO_NAMES == ("ppo", "ppo_paper") and DQN_NAMES == ("dqn",)
+    assert {spec.family for spec in ALGORITHMS.values()} == set(ALGO_SCHEMAS)
+    assert options("logger") == set(LOGGERS)
+    assert options("model") == set(MODEL_SCHEMAS) == set(MODELS)
+    for name, schema in MODEL_SCHEMAS.items():  # a model schema lists exactly what its network is built from
+        assert {f.name for f in dataclasses.fields(schema)} == {"name", *MODEL_KEYS[name]}
+        assert {f.name for f in dataclasses.fields(schema)} <= {
+            f.name for f in dataclasses.fields(ModelSettings)
+        }
+
+
+def test_the_slurm_launcher_config_still_composes():
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    with initialize_config_dir(config_dir=CONF, version_base=VERSION_BASE):
+        cfg = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+    assert cfg.hydra.launcher.signal_delay_s == 120 and cfg.hydra.launcher.timeout_min == 60
+
+
+def test_imitation_settings_match_the_schema():
+    """training/imitation.py still declares its own ImitationSettings: it must agree with the schema's."""
+    from hybridnav.config import ImitationSettings
+    from hybridnav.training import imitation
+
+    def spec(cls: type) -> list:
+        return [(f.name, f.default) for f in dataclasses.fields(cls)]
+
+    assert spec(imitation.ImitationSettings) == spec(ImitationSettings)
+
+
+def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=300, env=env
+    )
+
+
+@pytest.mark.parametrize(
+    "args, line",
+    [
+        (["fov.size=abc"], "error: config key 'fov.size' must be an integer, got 'abc'"),
+        (["algo=sac"], "error: unknown option algo=sac (config group 'algo' has: dqn, ppo, ppo_paper)"),
+        (
+            ["logger=wandb"],
+            "error: config key 'logger.name' is 'wandb' but the wandb package is not installed",
+        ),
+    ],
+    ids=["wrong-type", "unknown-option", "wandb-missing"],
+)
+def test_cli_bad_config_is_one_line_and_exit_2(tmp_path, args, line):
+    if "logger=wandb" in args and importlib.util.find_spec("wandb") is not None:
+        pytest.skip("wandb is installed")
+    proc = run_cli(*args, f"hydra.run.dir={tmp_path / 'run'}")
+    lines = [x for x in proc.stderr.splitlines() if x.strip()]
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert (
+        lines[-1].startswith(line)
+        and "Traceback" not in proc.stderr
+        and "HYDRA_FULL_ERROR" not in proc.stderr
+    )
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_cli_full_error_still_shows_hydras_trace(tmp_path):
+    proc = run_cli("fov.size=abc", f"hydra.run.dir={tmp_path}", env={**os.environ, "HYDRA_FULL_ERROR": "1"})
+    assert proc.returncode == 1 and "Traceback" in proc.stderr and "ConfigCompositionException" in proc.stderr
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")

@@ -1,5 +1,9 @@
 # The paper's training text read as DQN (section IV.B): epsilon-greedy 1 -> 0.1 linearly over the
 # first 500,000 steps, RMSprop at 3e-5; TorchRL DQNLoss with double DQN and a hard-copied target net.
+defaults:
+  - optional /schema/algo@_here_: dqn  # hybridnav/config.py::DQNSettings
+  - _self_
+
 name: dqn
 optimizer: rmsprop
 lr: 3.0e-5

@@ -1,5 +1,9 @@
 # PPO, our tuned default (see docs/training.md "Why these defaults"): Adam 3e-4, rewards scaled by 0.01
 # for the loss, entropy bonus 0.01, 4 epochs of 1024-frame minibatches per batch.
+defaults:
+  - optional /schema/algo@_here_: ppo  # hybridnav/config.py::PPOSettings
+  - _self_
+
 name: ppo
 optimizer: adam
 lr: 3.0e-4

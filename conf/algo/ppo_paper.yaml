@@ -1,6 +1,10 @@
 # PPO with the paper's optimizer and step size (section IV.B: RMSprop, learning rate 3e-5) and raw
 # Eq. 1 rewards; the rest follows stable-baselines' PPO defaults (the paper's reference [8]:
 # no entropy bonus, GAE 0.95, clip 0.2), with our batch shape so runs stay comparable.
+defaults:
+  - optional /schema/algo@_here_: ppo  # hybridnav/config.py::PPOSettings
+  - _self_
+
 name: ppo_paper
 optimizer: rmsprop
 lr: 3.0e-5

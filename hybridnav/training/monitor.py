@@ -1,22 +1,42 @@
-"""What a run reports: TensorBoard scalars/text/images and console feedback (bar or log lines)."""
+"""What a run reports: scalars, the config and eval episode images through a ``torchrl.record.loggers``
+logger (``logger=tensorboard`` (default), ``csv`` or ``wandb``), and console feedback (bar or log lines).
+
+The backends write:
+
+* ``tensorboard`` (:class:`~torchrl.record.loggers.TensorboardLogger`): event files straight into the run
+  directory (scalars, the config as text ``config``, images), and at the end the flattened config with the
+  last value of each metric in ``<run>/hparams`` (TensorBoard's HPARAMS tab);
+* ``csv`` (:class:`~torchrl.record.loggers.CSVLogger`): ``<run>/csv/scalars/<tag>.csv`` ("step,value" lines),
+  ``<run>/csv/texts/config0.txt`` and ``<run>/csv/images/<tag>_<step>.png``;
+* ``wandb`` (:class:`~torchrl.record.loggers.WandbLogger`): a W&B run named after the run directory, with
+  its files in ``<run>/wandb``; the config as the run's config, images as ``wandb.Image``.
+
+Scalar tags are the same for every backend (``train/*``, ``eval/*``, ``loss/*``, ``time/*``).
+"""
 
 from __future__ import annotations
 
 import logging
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from omegaconf import OmegaConf
-from torch.utils.tensorboard import SummaryWriter
-from torch.utils.tensorboard.summary import hparams
+from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 from tqdm import tqdm
 
-from hybridnav.training.config import LoggerSettings
+from hybridnav.config import CSVSettings, LoggerSettings, TensorboardSettings, WandbSettings
 
 log = logging.getLogger("hybridnav.train")
+
+#: Subdirectory of the run directory for ``logger=csv`` (``<run>/csv/scalars/...``).
+CSV_DIR = "csv"
+#: Subdirectory of the run directory for TensorBoard's hyperparameter summary (``<run>/hparams``).
+HPARAMS_RUN = "hparams"
 
 
 def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
@@ -31,8 +51,30 @@ def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def make_logger(settings: LoggerSettings, run_dir: str | Path) -> Logger:
+    """The ``torchrl.record.loggers`` logger that ``settings`` (the ``logger`` group) names, writing under
+    ``run_dir``."""
+    run_dir = Path(run_dir)
+    if isinstance(settings, TensorboardSettings):
+        return TensorboardLogger(exp_name="", log_dir=str(run_dir))  # event files in run_dir itself
+    if isinstance(settings, CSVSettings):
+        return CSVLogger(exp_name=CSV_DIR, log_dir=str(run_dir))
+    if isinstance(settings, WandbSettings):
+        from torchrl.record.loggers import WandbLogger
+
+        return WandbLogger(
+            exp_name=run_dir.name,
+            save_dir=str(run_dir),
+            project=settings.project,
+            entity=settings.entity,
+            group=settings.group,
+            mode=settings.mode,
+        )
+    raise ValueError(f"config key 'logger.name' names no logger: {settings!r}")
+
+
 class Monitor:
-    """TensorBoard event files in ``run_dir`` and a progress bar (TTY) or periodic log lines.
+    """A run's logger (:func:`make_logger`) and a progress bar (TTY) or periodic log lines.
 
     ``progress``: ``auto`` shows a tqdm bar when stderr is a terminal and log lines otherwise (CI,
     Hydra multirun, ``nohup``); ``bar`` / ``lines`` force one or the other.
@@ -47,7 +89,13 @@ class Monitor:
         progress: str = "auto",
         log_every: int = 100_000,
     ):
-        self.writer = SummaryWriter(log_dir=str(run_dir), flush_secs=settings.flush_secs)
+        self.settings = settings
+        self.logger = make_logger(settings, run_dir)
+        self.flush_secs = getattr(settings, "flush_secs", None)
+        self.last_flush = time.monotonic()
+        self.hparams: dict[str, Any] | None = None  # flattened config, for TensorBoard's HPARAMS at close
+        self.metrics: dict[str, float] = {}  # last value of each hparams metric
+        self.last_step = start_frames
         use_bar = progress == "bar" or (progress == "auto" and sys.stderr.isatty())
         self.bar = (
             tqdm(total=total_frames, initial=start_frames, unit="frame", unit_scale=True, dynamic_ncols=True)
@@ -61,20 +109,38 @@ class Monitor:
         self.start_frames = start_frames
 
     def log_config(self, config: dict[str, Any], metrics: tuple[str, ...]) -> None:
-        """The resolved config once: as YAML text and as hparams (against ``metrics``)."""
+        """The resolved config once: as YAML text, and as hyperparameters compared on ``metrics`` (the last
+        logged value of each; TensorBoard writes them at :meth:`close`, W&B keeps the config itself)."""
         text = OmegaConf.to_yaml(OmegaConf.create(config))
-        self.writer.add_text("config", "```\n" + text + "\n```", 0)
-        exp, ssi, sei = hparams(flatten(config), {m: 0.0 for m in metrics})
-        fw = self.writer._get_file_writer()
-        for summary in (exp, ssi, sei):
-            fw.add_summary(summary)
+        if isinstance(self.logger, TensorboardLogger):
+            self.logger.experiment.add_text("config", "```\n" + text + "\n```", 0)
+            self.hparams = flatten(config)
+            self.metrics = {m: float("nan") for m in metrics}
+        elif isinstance(self.logger, CSVLogger):
+            self.logger.experiment.add_text("config", text)
+        else:
+            self.logger.log_hparams(config)
 
     def scalars(self, values: dict[str, float], frames: int) -> None:
         for key, value in values.items():
-            self.writer.add_scalar(key, value, frames)
+            self.logger.log_scalar(key, value, step=frames)
+            if key in self.metrics:
+                self.metrics[key] = float(value)
+        self.last_step = max(self.last_step, frames)
+        if self.flush_secs is not None and time.monotonic() - self.last_flush >= self.flush_secs:
+            self.logger.flush()
+            self.last_flush = time.monotonic()
 
     def image(self, tag: str, image: np.ndarray, frames: int) -> None:
-        self.writer.add_image(tag, image, frames, dataformats="HWC")
+        """An (H, W, 3) uint8 picture, e.g. the rendered eval episode (``eval/episode``)."""
+        if isinstance(self.logger, TensorboardLogger):
+            self.logger.experiment.add_image(tag, image, frames, dataformats="HWC")
+        elif isinstance(self.logger, CSVLogger):
+            _save_png(Path(self.logger.experiment.log_dir) / "images" / f"{tag}_{frames}.png", image)
+        else:
+            import wandb
+
+            self.logger.log_scalar(tag, wandb.Image(image), step=frames)  # W&B logs any media this way
 
     def progress(self, frames: int, fps: float, success: float | None, eval_success: float | None) -> None:
         """Advance the bar to ``frames``, or write a log line every ``log_every`` frames."""
@@ -101,8 +167,28 @@ class Monitor:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
-        self.writer.flush()
-        self.writer.close()
+        if self.hparams is not None and isinstance(self.logger, TensorboardLogger):
+            metrics = {f"{HPARAMS_RUN}/{k}": v for k, v in self.metrics.items() if not np.isnan(v)}
+            self.logger.experiment.add_hparams(
+                self.hparams, metrics, run_name=HPARAMS_RUN, global_step=self.last_step
+            )
+            self.hparams = None
+        self.logger.close()
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    """Write ``image`` (H, W, 3) uint8 as a PNG, atomically."""
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        Image.fromarray(np.ascontiguousarray(image)).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _hms(seconds: float) -> str:
