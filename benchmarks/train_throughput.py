@@ -80,6 +80,8 @@ def main() -> None:
         frames_per_batch=t.frames_per_batch,
         total_frames=-1,
         auto_register_policy_transforms=False,
+        track_traj_ids=False,
+        return_same_td=True,
     )
     tracker = EpisodeTracker()
     it = iter(collector)

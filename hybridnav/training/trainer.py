@@ -144,6 +144,7 @@ def _make_collector(
             device=device,
             auto_register_policy_transforms=False,  # the MLP policies need no env transforms
             track_traj_ids=False,  # episode stats come from EpisodeTracker
+            return_same_td=True,  # no copy of every batch: the loop is done with it before the next one
         )
     world = settings.world
     factories = [
