@@ -205,10 +205,12 @@ def astar_padded(mark, rowof, h, w, source, target, sid, g, parent, stack, out):
         r = rowof[c]
         col = c - r * wp
         gn = g[c] + 1
-        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c - wp, gn, opened, r > tr, top_cur, top_nxt)
-        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c + wp, gn, opened, r < tr, top_cur, top_nxt)
-        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c - 1, gn, opened, col > tc, top_cur, top_nxt)
+        # pushed right, left, down, up: the stacks pop up, down, left, right first, the neighbour order of
+        # the guidance's descent (so routes, like P_g, take their vertical moves first where they can)
         top_cur, top_nxt = _relax(mark, g, parent, stack, c, c + 1, gn, opened, col < tc, top_cur, top_nxt)
+        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c - 1, gn, opened, col > tc, top_cur, top_nxt)
+        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c + wp, gn, opened, r < tr, top_cur, top_nxt)
+        top_cur, top_nxt = _relax(mark, g, parent, stack, c, c - wp, gn, opened, r > tr, top_cur, top_nxt)
     if not found:
         return 0
     length = g[tgt] + 1
