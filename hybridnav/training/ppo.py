@@ -111,10 +111,14 @@ class PPO:
             loss_critic_type=s.critic_loss,
             normalize_advantage=s.normalize_advantage,
         )
+        # One draw per epoch: a random permutation of the whole batch (one gather), cut into consecutive
+        # minibatches (views): the same minibatches without replacement as one draw per minibatch, with
+        # one copy of the data per epoch instead of one tensordict gather per minibatch.
+        self.minibatch_size = s.minibatch_size
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(frames_per_batch, device=device),
             sampler=SamplerWithoutReplacement(),
-            batch_size=s.minibatch_size,
+            batch_size=(frames_per_batch // s.minibatch_size) * s.minibatch_size,
         )
         self.minibatches = frames_per_batch // s.minibatch_size
         self.params = [*self.actor_net.parameters(), *self.critic_net.parameters()]
@@ -149,9 +153,11 @@ class PPO:
         flags: list[torch.Tensor] = []  # per-step finiteness, checked once after the update (no sync)
         stepped: dict[str, list[torch.Tensor]] = {}
         steps = 0
+        m = self.minibatch_size
         for _ in range(s.epochs):
-            for _ in range(self.minibatches):
-                mb = self.buffer.sample()
+            epoch = self.buffer.sample()
+            for i in range(self.minibatches):
+                mb = epoch[i * m : (i + 1) * m]
                 with self._autocast():
                     if self.fused:
                         hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
