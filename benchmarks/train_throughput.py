@@ -22,12 +22,12 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
 
+from hybridnav.config import obs_shape
 from hybridnav.env import GridNavEnv
 from hybridnav.models import action_spec
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.config import run_settings
-from hybridnav.training.metrics import EpisodeTracker
-from hybridnav.training.trainer import obs_shape_of
+from hybridnav.training.episode_stats import EpisodeTracker
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 TARGET_FPS = 6000
@@ -71,8 +71,8 @@ def main() -> None:
     s = run_settings(cfg)
     t, a = s.train, s.algo
     torch.manual_seed(s.seed)
-    obs_shape = obs_shape_of(s.world)
-    algo = build_algorithm(s, obs_shape, action_spec(), torch.device("cpu"))
+    shape = obs_shape(s.world)
+    algo = build_algorithm(s, shape, action_spec(), torch.device("cpu"))
     env = GridNavEnv(s.world, num_envs=t.num_envs)
     collector = Collector(
         env,
@@ -103,7 +103,7 @@ def main() -> None:
     collector.shutdown()
     frames = args.batches * t.frames_per_batch
 
-    in_features = obs_shape[0] * obs_shape[1] * obs_shape[2]
+    in_features = shape[0] * shape[1] * shape[2]
     h = s.model.hidden
     mb = a.minibatch_size
     af, ab = linear_flops(mb, [in_features, h, 5], input_grad=False)

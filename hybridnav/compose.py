@@ -75,6 +75,8 @@ def compose(
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    import hybridnav.config  # noqa: F401  (registers the config schemas with Hydra's ConfigStore)
+
     if isinstance(overrides, str):
         raise TypeError(f"overrides must be a list of strings such as ['env=dynamic'], not {overrides!r}")
     overrides = list(overrides or [])

@@ -17,7 +17,7 @@ Hydra then rejects a wrong type (``fov.size=abc``) or an unknown key (``train.ep
 file) while composing, naming the full key. A config that arrives as a plain dict (a checkpoint's stored
 config, a hand-made dict) gets the same schema through :func:`typed`; a ``+key=value`` override, which
 Hydra force-adds, is rejected there. What a type cannot say (ranges, cross-field rules) is checked once,
-after composition, with the ``check_*`` helpers below: :func:`env_settings` for the env groups,
+after composition, with the ``check_*`` helpers below: :func:`world_settings` for the env groups,
 :func:`hybridnav.training.config.run_settings` and :func:`hybridnav.evaluation.settings.eval_settings` for
 the rest. Every error is a ``ValueError`` naming the dotted key and the value, before any work starts.
 """
@@ -513,8 +513,10 @@ def check_device(key: str, device: str) -> torch.device:
     return dev
 
 
-def env_settings(cfg: Any) -> WorldSettings:
-    """Validate the env part of a composed root config (or of a plain dict) and return typed settings.
+def world_settings(cfg: Any) -> WorldSettings:
+    """The world part of a composed root config (or of a plain dict), validated: a :class:`WorldSettings`
+    holding the ``map``, ``env``, ``guidance``, ``reward`` and ``fov`` nodes and the ``seed``, everything
+    the environment is built from.
 
     Raises:
         ValueError: naming the dotted key and the bad value.

@@ -39,7 +39,8 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from tensordict import TensorDict, TensorDictBase
 
-from hybridnav.config import WorldSettings, env_settings
+from hybridnav import config
+from hybridnav.config import WorldSettings
 from hybridnav.env.grid_env import MOVES, GridNavEnv
 
 ENV_ID = "hybridnav/GridNav-v0"
@@ -68,10 +69,10 @@ def world_settings(overrides: Sequence[str] = (), cfg: Any = None) -> WorldSetti
     if cfg is not None:
         if overrides:
             raise ValueError(f"give either cfg or overrides, not both (overrides {list(overrides)!r})")
-        return cfg if isinstance(cfg, WorldSettings) else env_settings(cfg)
+        return cfg if isinstance(cfg, WorldSettings) else config.world_settings(cfg)
     from hybridnav import compose
 
-    return env_settings(compose(list(overrides)))
+    return config.world_settings(compose(list(overrides)))
 
 
 def _observation_space(env: GridNavEnv) -> spaces.Box:

@@ -22,7 +22,13 @@ import torch
 
 @dataclass
 class ObstacleState:
-    """State of K obstacles in N worlds."""
+    """State of K obstacles in N worlds.
+
+    A plain dataclass on purpose, not a ``tensordict`` tensorclass like :class:`hybridnav.worlds.Worlds`:
+    :func:`step_obstacles` builds a new one every env step, on the env's hot path, and a tensorclass
+    constructor (batch-size checks, a TensorDict underneath) costs about 6 us on a CPU core against
+    0.3 us for this one; it has no ``.to`` / indexing / ``cat`` to save either.
+    """
 
     index: torch.Tensor  # (N, K) long, position along the route
     direction: torch.Tensor  # (N, K) long, +1 towards the route's goal, -1 towards its start

@@ -11,12 +11,13 @@ All draws use the ``torch.Generator`` passed in; nothing touches global RNG stat
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 from numba import njit
+from tensordict import tensorclass
 
+from hybridnav.maps.cells import cell_to_rc, rc_to_cell
 from hybridnav.maps.random import random_maps, random_maps_torch
 from hybridnav.planning.astar import astar
 from hybridnav.planning.batched import PackedGrids, distance_field, shortest_paths_packed
@@ -32,9 +33,16 @@ from hybridnav.planning.grid_search import (
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
 
-@dataclass
+@tensorclass
 class Worlds:
-    """P worlds on H x W grids with K moving obstacles each. Cells are flat ``row * W + col``."""
+    """P worlds on H x W grids with K moving obstacles each, a ``tensordict`` tensorclass whose batch
+    dimension is the worlds (``batch_size=[P]``). Cells are flat ``row * W + col``
+    (:mod:`hybridnav.maps.cells`).
+
+    ``len(worlds)`` is P; ``worlds[idx]`` (an int, slice, bool mask or long index tensor) is a new pool of
+    those worlds and ``worlds.to(device)`` moves every field (both from the tensorclass). :meth:`cat` joins
+    pools whose paths or routes differ in length.
+    """
 
     blocked: torch.Tensor  # (P, H, W) bool, static obstacles
     start: torch.Tensor  # (P,) long, robot start
@@ -46,10 +54,6 @@ class Worlds:
     # (P, H, W) int16 (int32 when H * W >= 2**15): 4-connected moves to the goal on the static map,
     # -1 on static obstacles and cells cut off from the goal
     goal_dist: torch.Tensor
-
-    @property
-    def size(self) -> int:
-        return self.blocked.shape[0]
 
     @property
     def num_obstacles(self) -> int:
@@ -66,28 +70,18 @@ class Worlds:
         out.scatter_(1, cells, torch.where(valid, steps, self.path_len.unsqueeze(1)))
         return out
 
-    def to(self, device: torch.device | str) -> Worlds:
-        return Worlds(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
-
-    def take(self, idx: torch.Tensor) -> Worlds:
-        """The worlds at pool indices ``idx`` (n,) long, as a new pool."""
-        return Worlds(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
-
     @staticmethod
     def cat(a: Worlds, b: Worlds) -> Worlds:
-        """Concatenate two pools on the same grid size (paths and routes padded)."""
+        """Concatenate two pools on the same grid size: ``torch.cat`` once paths and routes are padded to
+        the longer of the two (with their last cell) and ``b``'s distances are in ``a``'s dtype."""
         lp = max(a.path.shape[1], b.path.shape[1])
         lr = max(a.routes.shape[2], b.routes.shape[2])
-        return Worlds(
-            blocked=torch.cat([a.blocked, b.blocked]),
-            start=torch.cat([a.start, b.start]),
-            goal=torch.cat([a.goal, b.goal]),
-            path=torch.cat([_pad_to(a.path, lp), _pad_to(b.path, lp)]),
-            path_len=torch.cat([a.path_len, b.path_len]),
-            routes=torch.cat([_pad_to(a.routes, lr), _pad_to(b.routes, lr)]),
-            route_len=torch.cat([a.route_len, b.route_len]),
-            goal_dist=torch.cat([a.goal_dist, b.goal_dist.to(a.goal_dist.dtype)]),
-        )
+
+        def padded(w: Worlds) -> Worlds:
+            dist = w.goal_dist.to(a.goal_dist.dtype)
+            return w.replace(path=_pad_to(w.path, lp), routes=_pad_to(w.routes, lr), goal_dist=dist)
+
+        return torch.cat([padded(a), padded(b)])
 
 
 def _sample_cells(allowed: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:
@@ -123,8 +117,8 @@ def _paths_chunked(
     distance (a lower bound on the path length): short searches stop early instead of waiting for
     the longest one of a mixed chunk.
     """
-    w = grids.width
-    manhattan = (start // w - goal // w).abs() + (start % w - goal % w).abs()
+    (sr, sc), (gr, gc) = cell_to_rc(start, grids.width), cell_to_rc(goal, grids.width)
+    manhattan = (sr - gr).abs() + (sc - gc).abs()
     order = manhattan.argsort()
     paths, moves, workspace = [], [], []
     for i in range(0, start.shape[0], chunk):
@@ -229,6 +223,7 @@ def _generate_worlds_torch(
         routes=routes,
         route_len=route_len,
         goal_dist=goal_dist,
+        batch_size=[count],
     )
 
 
@@ -473,6 +468,7 @@ def generate_worlds(
         routes=t(routes),
         route_len=t(route_len),
         goal_dist=t(dist.reshape(count, height, width)),
+        batch_size=[count],
     )
 
 
@@ -506,10 +502,10 @@ def make_world(
                 raise ValueError(f"{name}: cell {(r, c)} is outside the map or blocked")
 
     def flat(cells):
-        return torch.tensor([r * w + c for r, c in cells], dtype=torch.int64)
+        return torch.tensor([rc_to_cell(r, c, w) for r, c in cells], dtype=torch.int64)
 
     blocked_t = torch.as_tensor(grid).unsqueeze(0)
-    goal_t = torch.tensor([goal[0] * w + goal[1]])
+    goal_t = torch.tensor([rc_to_cell(goal[0], goal[1], w)])
     rmax = max((len(r) for r in routes), default=2)
     route_t = (
         torch.stack([_pad_to(flat(r), rmax) for r in routes])
@@ -518,11 +514,12 @@ def make_world(
     )
     return Worlds(
         blocked=blocked_t,
-        start=torch.tensor([start[0] * w + start[1]]),
+        start=torch.tensor([rc_to_cell(start[0], start[1], w)]),
         goal=goal_t,
         path=flat(path).unsqueeze(0),
         path_len=torch.tensor([len(path) - 1]),
         routes=route_t.unsqueeze(0),
         route_len=torch.tensor([[len(r) for r in routes]], dtype=torch.int64).view(1, len(routes)),
         goal_dist=goal_distances(blocked_t, goal_t),
+        batch_size=[1],
     )

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from hybridnav.config import env_settings
+from hybridnav.config import world_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -27,7 +27,7 @@ def compose_eval(*overrides: str):
 
 
 def settings(*overrides: str):
-    return env_settings(compose_cfg(*overrides))
+    return world_settings(compose_cfg(*overrides))
 
 
 @pytest.fixture

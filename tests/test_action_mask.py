@@ -11,7 +11,7 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
-from hybridnav.config import env_settings
+from hybridnav.config import world_settings
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, LEFT, MOVES, RIGHT, UP
 from hybridnav.evaluation.evaluate import evaluate
@@ -48,7 +48,7 @@ def test_check_env_specs_with_each_mask(mask, num_envs):
 
 def test_bad_action_mask_is_rejected_naming_key_and_value():
     with pytest.raises(ValueError, match=r"env\.action_mask.*'bogus'"):
-        env_settings(compose_cfg("env.action_mask=bogus"))
+        world_settings(compose_cfg("env.action_mask=bogus"))
 
 
 def test_the_mask_never_changes_the_dynamics():
@@ -75,7 +75,7 @@ def one_world(text: str, routes=()) -> Worlds:
 
 
 def masks_at_reset(worlds: Worlds, *overrides: str) -> torch.Tensor:
-    env = make_env(settings(*overrides), num_envs=worlds.size, worlds=worlds)
+    env = make_env(settings(*overrides), num_envs=len(worlds), worlds=worlds)
     return env.reset()["action_mask"]
 
 

@@ -6,7 +6,7 @@ import pytest
 from hydra.errors import ConfigCompositionException
 
 from hybridnav.cli import composition_error_message
-from hybridnav.config import env_settings, obs_shape
+from hybridnav.config import obs_shape, world_settings
 from hybridnav.env import make_env
 
 from conftest import compose_cfg
@@ -75,7 +75,7 @@ def test_wrong_types_and_unknown_keys_are_rejected_by_hydra_with_the_full_key(ov
 def test_a_plain_dict_gets_the_same_schema(node, message):
     """A stored or hand-made config (no Hydra) is checked against the same dataclasses."""
     with pytest.raises(ValueError) as info:
-        env_settings(node)
+        world_settings(node)
     assert str(info.value).startswith(message)
 
 
@@ -93,8 +93,8 @@ def test_both_roots_are_typed_by_their_schema():
 
 
 def test_the_defaults_are_the_dataclass_defaults():
-    s = env_settings({})
-    assert s == env_settings(compose_cfg())
+    s = world_settings({})
+    assert s == world_settings(compose_cfg())
     assert obs_shape(s) == obs_shape(s.fov) == (6, 15, 15)
 
 

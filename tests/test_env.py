@@ -190,7 +190,7 @@ def test_pool_worlds_are_solvable_with_optimal_guidance_and_distinct_cells():
     env = make_env(compose_cfg("map.pool_size=24", "map.height=30", "map.width=40"), num_envs=1)
     w = env.worlds
     hw = 30 * 40
-    for i in range(w.size):
+    for i in range(len(w)):
         grid = w.blocked[i].numpy()
         start, goal = divmod(int(w.start[i]), 40), divmod(int(w.goal[i]), 40)
         ref = astar(grid, start, goal)

@@ -5,7 +5,7 @@ import pytest
 import torch
 from tensordict.nn import TensorDictModule
 
-from hybridnav.config import env_settings
+from hybridnav.config import world_settings
 from hybridnav.env.grid_env import IDLE, RIGHT, GridNavEnv
 from hybridnav.evaluation import (
     AStarFollower,
@@ -30,7 +30,7 @@ def scenario_env(text: str, obstacles: list[tuple[str, str]], fov: int = 15) -> 
     blocked, marks = parse_ascii_map(text)
     routes = [astar(blocked, marks[a], marks[b]) for a, b in obstacles]
     world = make_world(blocked, marks["S"], marks["G"], routes=routes)
-    settings = env_settings(compose_eval(f"fov.size={fov}", "fov.stack=1"))
+    settings = world_settings(compose_eval(f"fov.size={fov}", "fov.stack=1"))
     return GridNavEnv(settings, num_envs=1, worlds=world)
 
 
@@ -97,7 +97,7 @@ def test_replanner_never_collides_in_crowded_worlds():
         "env.dynamic_density=0.06",
         "fov.size=5",
     )
-    settings = env_settings(cfg)
+    settings = world_settings(cfg)
     for policy, check in ((AStarFollower(), "blind"), (AStarReplan(), "replan")):
         env = GridNavEnv(settings, num_envs=8)  # the same seeded worlds for both
         records = run_episodes(env, policy, 24).records
@@ -143,7 +143,9 @@ def test_same_seed_same_episodes_for_every_policy(tmp_path):
 
 
 def test_random_policy_is_reproducible():
-    env = GridNavEnv(env_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4")), num_envs=2)
+    env = GridNavEnv(
+        world_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4")), num_envs=2
+    )
     a = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
     b = RandomPolicy(5).act(env, env.reset(), torch.ones(2, dtype=torch.bool))
     assert torch.equal(a, b) and a.dtype == torch.int64
@@ -151,7 +153,8 @@ def test_random_policy_is_reproducible():
 
 def test_learned_policy_adapter_reads_observation_and_returns_ids():
     env = GridNavEnv(
-        env_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4", "fov.size=3")), num_envs=3
+        world_settings(compose_eval("map.height=8", "map.width=8", "map.pool_size=4", "fov.size=3")),
+        num_envs=3,
     )
     td = env.reset()
     weights = torch.zeros(5)

@@ -39,7 +39,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDictBase
 
-from hybridnav.config import env_settings
+from hybridnav.config import world_settings
 from hybridnav.env.grid_env import IDLE, GridNavEnv
 from hybridnav.evaluation import AStarFollower, LearnedPolicy, run_episodes
 from hybridnav.evaluation.policies import Policy, ReactivePolicy
@@ -123,15 +123,15 @@ class WaitThenFollow(AStarFollower):
 
 def rates(worlds: Worlds, policy: Policy) -> tuple[float, float, list[int]]:
     """(success rate, collision rate, steps per episode) of ``policy``, one episode on each world."""
-    env = GridNavEnv(env_settings(compose_cfg()), num_envs=worlds.size, worlds=worlds)
-    records = run_episodes(env, policy, worlds.size).records
+    env = GridNavEnv(world_settings(compose_cfg()), num_envs=len(worlds), worlds=worlds)
+    records = run_episodes(env, policy, len(worlds)).records
     n = len(records)
     success = sum(r.success for r in records) / n
     return success, sum(r.collision for r in records) / n, [r.steps for r in records]
 
 
 def test_blind_and_open_loop_walkers_collide_where_a_waiting_robot_gets_across(worlds):
-    assert worlds.size == 216
+    assert len(worlds) == 216
     success, collision, _ = rates(worlds, AStarFollower())
     assert success == pytest.approx(8 / 27) and collision == pytest.approx(19 / 27)  # blind: 70 % collide
     for wait in range(1, 13):  # two periods of the lanes: no fixed timing gets across more often
@@ -142,7 +142,7 @@ def test_blind_and_open_loop_walkers_collide_where_a_waiting_robot_gets_across(w
     # gets across everywhere; it had to wait in most worlds.
     success, collision, steps = rates(worlds, ReactivePolicy())
     assert success == 1.0 and collision == 0.0
-    assert sum(s > 10 for s in steps) > 0.9 * worlds.size
+    assert sum(s > 10 for s in steps) > 0.9 * len(worlds)
 
 
 TRAIN_OVERRIDES = (
@@ -169,7 +169,7 @@ def test_ppo_learns_to_wait_for_crossing_obstacles(worlds, tmp_path):
     policy, _ = load_policy(tmp_path / "run" / "checkpoints" / "last.pt")
     success, collision, steps = rates(worlds, LearnedPolicy(policy, "ppo"))
     assert success >= 0.9 and collision <= 0.05
-    assert sum(s > 10 for s in steps) >= 0.5 * worlds.size
+    assert sum(s > 10 for s in steps) >= 0.5 * len(worlds)
 
 
 def test_ppo_with_a_near_zero_learning_rate_does_not_learn_to_cross(worlds, tmp_path):

@@ -13,7 +13,7 @@ from PIL import Image
 
 from hybridnav.evaluation.curves import read_scalars
 from hybridnav.training import run_settings, train
-from hybridnav.training.monitor import CSV_DIR, HPARAMS_RUN, Monitor
+from hybridnav.training.run_logger import CSV_DIR, HPARAMS_RUN, RunLogger
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 # Two batches on a 10x10 map; evaluated at 256 (periodic) and 512 (final), each with an episode image.
@@ -79,14 +79,14 @@ def test_csv_run_writes_scalars_config_and_images(tmp_path):
     assert not list(run.glob("events.out.tfevents.*"))  # no TensorBoard files on the side
 
 
-def test_csv_monitor_logs_an_image_without_training(tmp_path):
-    monitor = Monitor(tmp_path, run_settings(compose_cfg("logger=csv")).logger, 100, 0, progress="lines")
-    monitor.log_config({"a": {"b": 1}}, ("x",))
-    monitor.scalars({"x": 0.5, "y/z": 2.0}, 7)
+def test_csv_run_logger_logs_an_image_without_training(tmp_path):
+    run_log = RunLogger(tmp_path, run_settings(compose_cfg("logger=csv")).logger, 100, 0, progress="lines")
+    run_log.log_config({"a": {"b": 1}}, ("x",))
+    run_log.scalars({"x": 0.5, "y/z": 2.0}, 7)
     image = np.zeros((4, 6, 3), dtype=np.uint8)
     image[1, 2] = (255, 0, 0)
-    monitor.image("eval/episode", image, 7)
-    monitor.close()
+    run_log.image("eval/episode", image, 7)
+    run_log.close()
     with Image.open(tmp_path / CSV_DIR / "images" / "eval" / "episode_7.png") as png:
         assert np.array_equal(np.asarray(png), image)
     assert (tmp_path / CSV_DIR / "scalars" / "y" / "z.csv").read_text() == "7,2.0\n"

@@ -33,7 +33,7 @@ def test_two_obstacles_claiming_one_free_cell_are_both_blocked():
 
 def test_invariants_and_wait_frequency_over_long_rollouts():
     worlds, gen = crowded_worlds()
-    n, k = worlds.size, worlds.num_obstacles
+    n, k = len(worlds), worlds.num_obstacles
     state = ObstacleState(
         index=torch.zeros(n, k, dtype=torch.int64),
         direction=torch.ones(n, k, dtype=torch.int64),

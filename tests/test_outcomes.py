@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image, ImageColor
 
-from hybridnav.config import env_settings
+from hybridnav.config import world_settings
 from hybridnav.env.grid_env import DOWN, IDLE, LEFT, RIGHT, UP, GridNavEnv
 from hybridnav.evaluation import AStarFollower, Policy, evaluate, load_learned_policy, run_episodes
 from hybridnav.evaluation.metrics import EpisodeRecord, read_episodes_csv, summarize, wilson_interval
@@ -142,9 +142,9 @@ def world(text: str, obstacles: tuple[tuple[str, str], ...] = ()) -> Worlds:
 
 
 def run(worlds: Worlds, policy: Policy, *overrides: str, num_envs: int = 1):
-    settings = env_settings(compose_eval("fov.stack=1", *overrides))
+    settings = world_settings(compose_eval("fov.stack=1", *overrides))
     env = GridNavEnv(settings, num_envs=num_envs, worlds=worlds)
-    return run_episodes(env, policy, worlds.size).records
+    return run_episodes(env, policy, len(worlds)).records
 
 
 OPEN = """
@@ -306,7 +306,7 @@ def idle_checkpoint(tmp_path) -> Path:
 
 def test_sampled_actions_follow_the_policy_distribution_and_greedy_its_argmax(idle_checkpoint):
     env = GridNavEnv(
-        env_settings(compose_eval("map.height=8", "map.width=8", "fov.size=5", "fov.stack=1")), 256
+        world_settings(compose_eval("map.height=8", "map.width=8", "fov.size=5", "fov.stack=1")), 256
     )
     td = env.reset()
     active = torch.ones(256, dtype=torch.bool)

@@ -8,6 +8,7 @@ from collections import deque
 import numpy as np
 import pytest
 import torch
+from hydra.errors import ConfigCompositionException
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
@@ -217,5 +218,6 @@ def test_check_env_specs_with_replan(extra, num_envs):
 def test_replan_with_the_guidance_off_is_an_error_naming_the_key():
     with pytest.raises(ValueError, match=r"guidance\.replan"):
         settings("guidance=off", "guidance.replan=true")
-    with pytest.raises(ValueError, match=r"guidance\.replan.*'yes'"):
-        settings("guidance.replan=yes")
+    # a typed boolean takes true/false, yes/no, on/off, 1/0; anything else is rejected while composing
+    with pytest.raises(ConfigCompositionException, match=r"guidance\.replan=maybe"):
+        settings("guidance.replan=maybe")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import inspect
 import os
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from hybridnav.compose import VERSION_BASE
 from hybridnav.config import ALGO_SCHEMAS, LOGGERS, MODEL_SCHEMAS, ModelSettings
 from hybridnav.training import DivergedError, run_settings, train
 from hybridnav.training.algorithms import ALGORITHMS, DQN_NAMES, PPO_NAMES
-from hybridnav.training.metrics import EpisodeTracker
+from hybridnav.training.episode_stats import EpisodeTracker
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 ROOT = Path(CONF).parent
@@ -135,7 +136,9 @@ def test_one_table_of_names_per_group():
     assert options("logger") == set(LOGGERS)
     assert options("model") == set(MODEL_SCHEMAS) == set(MODELS)
     for name, schema in MODEL_SCHEMAS.items():  # a model schema lists exactly what its network is built from
-        assert {f.name for f in dataclasses.fields(schema)} == {"name", *MODEL_KEYS[name]}
+        built_from = list(inspect.signature(MODELS[name]).parameters)[2:]  # after obs_shape, out_features
+        keys = {f.name for f in dataclasses.fields(schema)} - {"name"}
+        assert set(MODEL_KEYS[name]) == set(built_from) == keys
         assert {f.name for f in dataclasses.fields(schema)} <= {
             f.name for f in dataclasses.fields(ModelSettings)
         }
@@ -148,15 +151,12 @@ def test_the_slurm_launcher_config_still_composes():
     assert cfg.hydra.launcher.signal_delay_s == 120 and cfg.hydra.launcher.timeout_min == 60
 
 
-def test_imitation_settings_match_the_schema():
-    """training/imitation.py still declares its own ImitationSettings: it must agree with the schema's."""
-    from hybridnav.config import ImitationSettings
+def test_imitation_uses_the_schema_settings():
+    """One ImitationSettings: the warm start takes the schema's class (no copy to keep in step)."""
+    from hybridnav import config
     from hybridnav.training import imitation
 
-    def spec(cls: type) -> list:
-        return [(f.name, f.default) for f in dataclasses.fields(cls)]
-
-    assert spec(imitation.ImitationSettings) == spec(ImitationSettings)
+    assert imitation.ImitationSettings is config.ImitationSettings
 
 
 def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:

@@ -10,11 +10,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from hybridnav.config import WorldSettings, env_settings
+from hybridnav.config import WorldSettings, obs_shape, world_settings
 from hybridnav.env.pool import WorldPool
 from hybridnav.env.reward import descent_reward, guidance_reward
 from hybridnav.env.state import EnvState
-from hybridnav.maps import load_movingai
+from hybridnav.maps import cell_to_rc, load_movingai, rc_to_cell
 from hybridnav.obstacles import ObstacleState, robot_collides, step_obstacles
 from hybridnav.worlds import Worlds
 
@@ -58,7 +58,7 @@ class GridNavEnv(EnvBase):
     hits a static cell and, with ``shield`` and S >= 5, never a moving obstacle (one that could reach a
     cell next to the robot is at most 2 cells away, so in view). The mask describes the state the output
     shows, i.e. the choice of the next step. It only informs the policy (a masked actor, see
-    :mod:`hybridnav.models.policies`): a masked action sent to :meth:`step` still executes, with its
+    :mod:`hybridnav.models.actors`): a masked action sent to :meth:`step` still executes, with its
     usual consequences.
 
     **Observation** ``"observation"``: float32 (N, 2 * N_t, S, S), S = ``fov.size``, N_t =
@@ -190,12 +190,12 @@ class GridNavEnv(EnvBase):
 
     # ------------------------------------------------------------------ set-up
     def _make_specs(self) -> None:
-        n, s, t = self.num_envs, self.fov, self.settings.fov.stack
+        n = self.num_envs
         self.observation_spec = Composite(
             observation=Bounded(
                 low=min(-1.0, self.moving_value),
                 high=max(2.0, self.moving_value),
-                shape=(n, 2 * t, s, s),
+                shape=(n, *obs_shape(self.settings)),
                 dtype=torch.float32,
                 device=self.device,
             ),
@@ -236,7 +236,7 @@ class GridNavEnv(EnvBase):
 
     def _encode_pool(self) -> None:
         """Derive the flat padded arrays the observation and the dynamics read from the pool's worlds."""
-        w, h, p = self.pool.worlds, self.half, self.pool.worlds.size
+        w, h, p = self.pool.worlds, self.half, len(self.pool.worlds)
         cell_dtype = torch.int16 if self.height * self.width < 2**15 else torch.int32
         # One padded grid per world: BLOCKED for static obstacles and outside the map, -1 for a free
         # cell off the guidance, else the cell's index along the guidance (one gather serves both).
@@ -257,7 +257,7 @@ class GridNavEnv(EnvBase):
         move closer, the first of up, down, left, right (the goal and unreachable cells: themselves).
         """
         w, h, hh, ww = self.pool.worlds, self.half, self.height, self.width
-        p = w.size
+        p = len(w)
         dist = torch.full((p, self.hp, self.wp), -1, dtype=w.goal_dist.dtype, device=self.device)
         dist[:, h : h + hh, h : h + ww] = w.goal_dist
         inner = dist[:, h : h + hh, h : h + ww]  # (P, H, W)
@@ -315,12 +315,12 @@ class GridNavEnv(EnvBase):
         w = self.pool.worlds
         self.world_id[env_ids] = pool_ids
         start = w.start[pool_ids]
-        self.pos[env_ids] = torch.stack([start // self.width, start % self.width], 1)
+        self.pos[env_ids] = torch.stack(cell_to_rc(start, self.width), 1)
         self.goal[env_ids] = w.goal[pool_ids]
         self.path_len[env_ids] = w.path_len[pool_ids]
         self.progress[env_ids] = 0
         if self._replan:
-            self.best_dist[env_ids] = w.goal_dist.view(w.size, -1)[pool_ids, start].to(torch.int64)
+            self.best_dist[env_ids] = w.goal_dist.view(len(w), -1)[pool_ids, start].to(torch.int64)
         self.steps[env_ids] = 0
         self.obstacles.index[env_ids] = 0
         self.obstacles.direction[env_ids] = 1
@@ -550,7 +550,7 @@ class GridNavEnv(EnvBase):
 
     def robot_cell(self) -> torch.Tensor:
         """(N,) long flat cell of the robot (a new tensor)."""
-        return self.pos[:, 0] * self.width + self.pos[:, 1]
+        return rc_to_cell(self.pos[:, 0], self.pos[:, 1], self.width)
 
     def window_guidance_index(self) -> torch.Tensor:
         """(N, S, S) long index along the guidance P_g of every cell in each robot's field of view
@@ -567,7 +567,7 @@ class GridNavEnv(EnvBase):
         wid = int(self.world_id[env])
         w = self.pool.worlds
         cells = w.path[wid, : int(w.path_len[wid]) + 1].cpu().numpy()
-        return np.stack([cells // self.width, cells % self.width], 1)
+        return np.stack(cell_to_rc(cells, self.width), 1)
 
 
 def make_env(
@@ -584,5 +584,5 @@ def make_env(
         from hybridnav.compose import compose
 
         cfg = compose(cfg)
-    settings = cfg if isinstance(cfg, WorldSettings) else env_settings(cfg)
+    settings = cfg if isinstance(cfg, WorldSettings) else world_settings(cfg)
     return GridNavEnv(settings, num_envs=num_envs, device=device, worlds=worlds)

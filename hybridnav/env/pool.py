@@ -81,7 +81,7 @@ class WorldPool:
         if self._given is not None:
             if self.generation < 0:
                 self.worlds = self._given
-                self.size = self._given.size
+                self.size = len(self._given)
                 self.generation = 0
             self._queue = torch.arange(self.size, device=self.device)
             self._queue_pos = 0
@@ -116,10 +116,10 @@ class WorldPool:
             self.worlds = fresh
             moved = None
         else:
-            self.worlds = Worlds.cat(fresh, self.worlds.take(in_flight))
-            moved = torch.arange(in_flight.numel(), device=self.device) + fresh.size
-        self.size = fresh.size
-        self._queue = torch.randperm(fresh.size, generator=self._rng, device=self.device)
+            self.worlds = Worlds.cat(fresh, self.worlds[in_flight])
+            moved = torch.arange(in_flight.numel(), device=self.device) + len(fresh)
+        self.size = len(fresh)
+        self._queue = torch.randperm(len(fresh), generator=self._rng, device=self.device)
         self._queue_pos = 0
         self._passes_left = self._settings.map.pool_reuse - 1
         self.generation += 1

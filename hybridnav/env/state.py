@@ -12,6 +12,7 @@ from functools import cached_property
 import numpy as np
 import torch
 
+from hybridnav.maps.cells import cell_to_rc
 from hybridnav.worlds import Worlds
 
 
@@ -48,12 +49,12 @@ class EnvState:
     @property
     def goal_rc(self) -> torch.Tensor:
         """(N, 2) long goal (row, col)."""
-        return torch.stack([self.goal // self.width, self.goal % self.width], 1)
+        return torch.stack(cell_to_rc(self.goal, self.width), 1)
 
     @property
     def obstacle_rc(self) -> torch.Tensor:
         """(N, K, 2) long moving obstacles' (row, col)."""
-        return torch.stack([self.obstacle_cells // self.width, self.obstacle_cells % self.width], -1)
+        return torch.stack(cell_to_rc(self.obstacle_cells, self.width), -1)
 
     # ------------------------------------------------------------------ per world (lazy)
     @cached_property
@@ -86,4 +87,4 @@ class EnvState:
     def guidance_rc(self, env: int) -> np.ndarray:
         """(L_i + 1, 2) int array: env ``env``'s guidance P_g as (row, col), start to goal."""
         cells = self.guidance[env, : int(self.path_len[env]) + 1].cpu().numpy()
-        return np.stack([cells // self.width, cells % self.width], 1)
+        return np.stack(cell_to_rc(cells, self.width), 1)

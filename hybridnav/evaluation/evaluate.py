@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
-from hybridnav.config import WorldSettings, env_settings
+from hybridnav.config import obs_shape, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation.metrics import format_table, summarize, write_episodes_csv
 from hybridnav.evaluation.policies import (
@@ -48,10 +48,8 @@ from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
 from hybridnav.rendering import save_episode
+from hybridnav.training.algorithms import ALGORITHMS
 from hybridnav.training.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
-
-# Which checkpoint algorithms each learned policy name accepts.
-POLICY_ALGOS = {"ppo": ("ppo", "ppo_paper"), "dqn": ("dqn",)}
 
 
 def load_learned_policy(
@@ -73,8 +71,8 @@ def load_learned_policy(
         raise FileNotFoundError(f"config key 'checkpoint': checkpoint file not found: {path}")
     try:
         ckpt = load_checkpoint(path)
-        if ckpt["algo"] not in POLICY_ALGOS[name]:
-            family = next((k for k, v in POLICY_ALGOS.items() if ckpt["algo"] in v), "?")
+        family = ALGORITHMS[ckpt["algo"]].family  # the learned policy that runs it (load_checkpoint checked)
+        if family != name:
             raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
         net = network_from_checkpoint(ckpt, path).to(device).eval()
         masked = uses_action_mask(ckpt["config"].get("env") or {})
@@ -105,10 +103,6 @@ def _plain(cfg: Any) -> dict[str, Any]:
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     return dict(cfg)
-
-
-def _obs_shape(settings: WorldSettings) -> tuple[int, int, int]:
-    return (2 * settings.fov.stack, settings.fov.size, settings.fov.size)
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
@@ -207,12 +201,12 @@ def _evaluate(
         "pool_reuse": 1,
         "prefetch": False,  # each env plays exactly one pool; nothing to generate ahead
     }
-    settings = env_settings(resolved)
-    if ckpt is not None and tuple(ckpt["obs_shape"]) != _obs_shape(settings):
+    settings = world_settings(resolved)
+    if ckpt is not None and tuple(ckpt["obs_shape"]) != obs_shape(settings):
         raise ValueError(
             f"config key 'checkpoint': {checkpoint} expects observations of shape "
             f"{tuple(ckpt['obs_shape'])}, but fov.size={settings.fov.size}, "
-            f"fov.stack={settings.fov.stack} give {_obs_shape(settings)}"
+            f"fov.stack={settings.fov.stack} give {obs_shape(settings)}"
         )
     records, traces, seconds = [], [], 0.0
     bar = tqdm(total=ev.episodes, desc=f"eval {pol.name}", unit="ep", disable=not ev.progress, leave=False)

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import torch
 
+from hybridnav.maps.cells import cell_to_rc, rc_to_cell
+
 OUTCOMES = (
     "success",
     "collision_static",
@@ -51,10 +53,6 @@ NO_COLLISION = -1  #: :func:`collision_kind` of a safe move
 
 STUCK_WINDOW = 50  #: steps looked back over at the end of a timeout to decide "stuck"
 STUCK_MAX_CELLS = 4  #: at most this many distinct cells over that window counts as stuck
-
-
-def _flat(rc: torch.Tensor, width: int) -> torch.Tensor:
-    return rc[..., 0] * width + rc[..., 1]
 
 
 def collision_kind(
@@ -82,9 +80,9 @@ def collision_kind(
     n, h, w = blocked.shape
     row, col = target[:, 0], target[:, 1]
     off = (row < 0) | (row >= h) | (col < 0) | (col >= w)  # (N,)
-    cell = row.clamp(0, h - 1) * w + col.clamp(0, w - 1)  # (N,) flat target, clamped where off
+    cell = rc_to_cell(row.clamp(0, h - 1), col.clamp(0, w - 1), w)  # (N,) flat target, clamped where off
     static = off | blocked.reshape(n, h * w).gather(1, cell.unsqueeze(1)).squeeze(1)
-    here = _flat(pos, w).unsqueeze(1)  # (N, 1)
+    here = rc_to_cell(pos[:, 0], pos[:, 1], w).unsqueeze(1)  # (N, 1)
     there = cell.unsqueeze(1)  # (N, 1)
     onto = obstacles_after == there  # (N, K)
     was_there = obstacles_before == there  # (N, K)
@@ -122,7 +120,8 @@ def guidance_in_view(
     ahead = (index > progress.unsqueeze(1)) & (index <= path_len.unsqueeze(1))  # (N, L)
     cells = torch.cat([path, goal.unsqueeze(1)], 1)  # (N, L + 1)
     ahead = torch.cat([ahead, torch.ones_like(ahead[:, :1])], 1)  # the goal always counts
-    inside = ((cells // width - pos[:, :1]).abs() <= half) & ((cells % width - pos[:, 1:]).abs() <= half)
+    row, col = cell_to_rc(cells, width)
+    inside = ((row - pos[:, :1]).abs() <= half) & ((col - pos[:, 1:]).abs() <= half)
     return (ahead & inside).any(1)
 
 

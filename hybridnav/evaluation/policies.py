@@ -24,10 +24,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
 from hybridnav.experts import expert_actions
+from hybridnav.maps.cells import cell_to_rc
 from hybridnav.planning.astar import astar
+from hybridnav.training.algorithms import ALGORITHMS
 
 CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
-LEARNED = ("ppo", "dqn")
+#: the learned policies: one per learner family of :data:`~hybridnav.training.algorithms.ALGORITHMS` (``ppo``
+#: runs ``ppo`` and ``ppo_paper`` checkpoints, ``dqn`` runs ``dqn`` ones)
+LEARNED = tuple(dict.fromkeys(spec.family for spec in ALGORITHMS.values()))
 POLICIES = CLASSICAL + LEARNED
 
 # (d_row + 1, d_col + 1) -> action id; moves that are not single steps map to -1.
@@ -38,8 +42,9 @@ for _a, (_dr, _dc) in enumerate(MOVES):
 
 def step_action(src: torch.Tensor, dst: torch.Tensor, width: int) -> torch.Tensor:
     """Action ids (n,) moving from flat cells ``src`` (n,) to neighbouring flat cells ``dst`` (n,)."""
-    dr = dst // width - src // width
-    dc = dst % width - src % width
+    src_r, src_c = cell_to_rc(src, width)
+    dst_r, dst_c = cell_to_rc(dst, width)
+    dr, dc = dst_r - src_r, dst_c - src_c
     if bool(((dr.abs() + dc.abs()) > 1).any()):
         raise ValueError("step_action: destination is not a 4-neighbour of the source")
     return _ACTION_OF.to(src.device)[dr + 1, dc + 1]
@@ -110,13 +115,13 @@ class AStarReplan(Policy):
         pos = st.pos.cpu().numpy()  # (N, 2)
         goal = st.goal.cpu().numpy()  # (N,)
         cells = st.obstacle_cells.cpu().numpy()  # (N, K)
-        o_r, o_c = cells // width, cells % width
+        o_r, o_c = cell_to_rc(cells, width)
         visible = (np.abs(o_r - pos[:, :1]) <= half) & (np.abs(o_c - pos[:, 1:]) <= half)  # (N, K)
         actions = np.full(n, IDLE, dtype=np.int64)
         for i in np.flatnonzero(active.cpu().numpy()):
             grid = self._maps[i].copy()
             grid[o_r[i, visible[i]], o_c[i, visible[i]]] = True
-            g = divmod(int(goal[i]), width)
+            g = cell_to_rc(int(goal[i]), width)
             start = (int(pos[i, 0]), int(pos[i, 1]))
             grid[start] = False  # obstacles never share the robot's cell; keep A*'s input valid
             orc = np.stack([o_r[i, visible[i]], o_c[i, visible[i]]], 1)

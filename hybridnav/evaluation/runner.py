@@ -40,6 +40,7 @@ from hybridnav.evaluation.outcomes import (
     guidance_in_view,
 )
 from hybridnav.evaluation.policies import LearnedPolicy, Policy
+from hybridnav.maps.cells import cell_to_rc
 from hybridnav.rendering import EpisodeTrace
 from hybridnav.worlds import Worlds
 
@@ -66,10 +67,6 @@ def outcome_title(policy: str, record: EpisodeRecord) -> str:
     else:
         what = f"{record.outcome} after {record.steps} steps"
     return f"{policy} | episode {record.episode} | {what} | return {record.ret:g}"
-
-
-def _cells_rc(cells: np.ndarray, width: int) -> np.ndarray:
-    return np.stack([cells // width, cells % width], -1)
 
 
 def run_episodes(
@@ -135,7 +132,7 @@ def run_episodes(
             if int(episode[i]) < record:
                 traces[i] = (
                     [st.pos[i].cpu().numpy()],
-                    [_cells_rc(st.obstacle_cells[i].cpu().numpy(), width)],
+                    [np.stack(cell_to_rc(st.obstacle_cells[i].cpu().numpy(), width), -1)],
                 )
 
     all_ids = torch.arange(n)
@@ -176,7 +173,7 @@ def run_episodes(
             for i, (robot, obs) in traces.items():
                 if active[i]:
                     robot.append(pos_np[i].copy())
-                    obs.append(_cells_rc(cells_np[i], width))
+                    obs.append(np.stack(cell_to_rc(cells_np[i], width), -1))
         ended = done.nonzero().squeeze(1)
         if ended.numel():
             success = out["success"].reshape(n).cpu()
@@ -196,7 +193,8 @@ def run_episodes(
             start_cell, goal_cell = state.start.cpu(), state.goal.cpu()
             path_len, steps = state.path_len.cpu(), state.steps.cpu()
             for j, i in enumerate(ended.tolist()):
-                start, goal = int(start_cell[i]), int(goal_cell[i])
+                sr, sc = cell_to_rc(int(start_cell[i]), width)
+                gr, gc = cell_to_rc(int(goal_cell[i]), width)
                 rec = EpisodeRecord(
                     episode=int(episode[i]),
                     seed=seed,
@@ -207,7 +205,7 @@ def run_episodes(
                     outcome=OUTCOMES[outcome[j]],
                     steps=int(steps[i]),
                     optimal_length=int(path_len[i]),
-                    manhattan=abs(start // width - goal // width) + abs(start % width - goal % width),
+                    manhattan=abs(sr - gr) + abs(sc - gc),
                     ret=float(ret[i]),
                 )
                 finished.append(rec)
@@ -218,7 +216,7 @@ def run_episodes(
                         robot=np.stack(robot),
                         obstacles=np.stack(obs),
                         guidance=state.guidance_rc(i),
-                        goal=(goal // width, goal % width),
+                        goal=(gr, gc),
                         title=outcome_title(policy.name, rec),
                         fov=env.fov,
                         outcome="success" if rec.success else "collision" if rec.collision else "timeout",

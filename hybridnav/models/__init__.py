@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import fields
 from typing import Any
 
 import torch
 from torch import nn
 from torchrl.data import Categorical
 
+from hybridnav.config import MODEL_SCHEMAS
+from hybridnav.models.actors import MASK_KEY, greedy_policy, ppo_actor, ppo_critic, q_actor
 from hybridnav.models.cnn import CNN
 from hybridnav.models.mlp import MLP
-from hybridnav.models.policies import MASK_KEY, greedy_policy, ppo_actor, ppo_critic, q_actor
 
 NUM_ACTIONS = 5
 MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN}
-#: the ``model`` config keys each network is built from (besides ``name``)
-MODEL_KEYS: dict[str, tuple[str, ...]] = {"mlp": ("hidden",), "cnn": ("channels", "strides", "hidden")}
+#: the ``model`` config keys each network is built from (besides ``name``): the fields of its schema
+#: (:data:`hybridnav.config.MODEL_SCHEMAS`)
+MODEL_KEYS: dict[str, tuple[str, ...]] = {
+    name: tuple(f.name for f in fields(schema) if f.name != "name") for name, schema in MODEL_SCHEMAS.items()
+}
 
 
 def action_spec(device: torch.device | str = "cpu") -> Categorical:

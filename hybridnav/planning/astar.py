@@ -14,6 +14,8 @@ from heapq import heappop, heappush
 
 import numpy as np
 
+from hybridnav.maps.cells import cell_to_rc, rc_to_cell
+
 __all__ = ["astar", "bfs_distances"]
 
 Cell = tuple[int, int]
@@ -82,8 +84,8 @@ def astar(blocked, start: Sequence[int], goal: Sequence[int]) -> list[Cell] | No
     cols = np.abs(np.arange(wp) - (gc + 1))
     heur = (rows[:, None] + cols[None, :]).ravel().tolist()
 
-    s = (sr + 1) * wp + (sc + 1)
-    t = (gr + 1) * wp + (gc + 1)
+    s = rc_to_cell(sr + 1, sc + 1, wp)  # flat cells of the padded grid
+    t = rc_to_cell(gr + 1, gc + 1, wp)
     offsets = (-wp, wp, -1, 1)  # up, down, left, right
     inf = n + 1
     g = [inf] * n
@@ -114,7 +116,7 @@ def astar(blocked, start: Sequence[int], goal: Sequence[int]) -> list[Cell] | No
     path: list[Cell] = []
     u = t
     while u != -1:
-        r, c = divmod(u, wp)
+        r, c = cell_to_rc(u, wp)
         path.append((r - 1, c - 1))
         u = parent[u]
     path.reverse()

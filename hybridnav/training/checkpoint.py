@@ -3,7 +3,8 @@
 Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing that can run code):
 
 * ``"format"``: :data:`FORMAT_VERSION`;
-* ``"algo"``: ``"ppo"``, ``"ppo_paper"`` or ``"dqn"``;
+* ``"algo"``: the algorithm's name, a key of :data:`hybridnav.training.algorithms.ALGORITHMS`
+  (``"ppo"``, ``"ppo_paper"`` or ``"dqn"``);
 * ``"model"``: ``state_dict`` of the actor network (PPO) or the online Q-network (DQN), a
   :class:`hybridnav.models.MLP`;
 * ``"critic"`` (PPO) / ``"target_model"`` (DQN): the other network;
@@ -25,6 +26,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
+from hybridnav.training.algorithms import ALGORITHMS
 
 FORMAT_VERSION = 1
 # Config keys added after checkpoints were first written, with the value an older checkpoint (which
@@ -36,7 +38,6 @@ IMPLICIT_DEFAULTS = {
     "algo.anneal_lr": False,
     "algo.ortho_init": False,
 }
-ALGOS = ("ppo", "ppo_paper", "dqn")
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
 
 
@@ -83,9 +84,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     missing = [k for k in REQUIRED if k not in payload]
     if missing:
         raise ValueError(f"checkpoint file {path} is missing entries {missing}; not a hybridnav checkpoint")
-    if payload["algo"] not in ALGOS:
+    if payload["algo"] not in ALGORITHMS:
         raise ValueError(
-            f"checkpoint file {path} has unknown algo {payload['algo']!r} (known: {list(ALGOS)})"
+            f"checkpoint file {path} has unknown algo {payload['algo']!r} (known: {list(ALGORITHMS)})"
         )
     if payload.get("format", FORMAT_VERSION) > FORMAT_VERSION:
         raise ValueError(

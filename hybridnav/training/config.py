@@ -34,9 +34,9 @@ from hybridnav.config import (
     check_device,
     check_number,
     config_node,
-    env_settings,
     fail,
     typed,
+    world_settings,
 )
 from hybridnav.experts import EXPERTS
 from hybridnav.training.algorithms import ALGORITHMS, PPO_NAMES
@@ -197,7 +197,7 @@ def run_settings(cfg: Any) -> RunSettings:
         ValueError: naming the dotted key and the bad value.
         FileNotFoundError: for a missing ``map.path``.
     """
-    world = env_settings(cfg)
+    world = world_settings(cfg)
     train = typed(TrainSettings, "train", config_node(cfg, "train"))
     _check_train(train)
 

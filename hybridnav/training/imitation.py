@@ -17,12 +17,12 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import torch
 from torch import nn
 
-from hybridnav.config import WorldSettings
+from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
 from hybridnav.experts import EXPERTS, expert_actions
 
@@ -30,20 +30,6 @@ log = logging.getLogger("hybridnav.train")
 
 #: Added to the run's seed for the imitation worlds (disjoint from training and eval worlds).
 IMITATION_SEED_OFFSET = 20_000
-
-
-@dataclass(frozen=True)
-class ImitationSettings:
-    """``imitation`` node: how the warm start runs (used only when ``train.imitation`` names an expert)."""
-
-    rounds: int = 4  #: data-collection rounds; round 0 the expert drives, later the learner (DAgger)
-    frames_per_round: int = 200_000  #: labelled states collected per round
-    epochs: int = 2  #: passes over all the data gathered so far, after each round
-    minibatch_size: int = 1024  #: states per gradient step
-    lr: float = 1e-3  #: Adam learning rate of the cloning loss
-    num_envs: int = 256  #: envs stepped together while collecting
-    critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
-    dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)
 
 
 def _masked_logits(net: nn.Module, obs: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:

@@ -20,7 +20,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from hybridnav.config import WorldSettings
+from hybridnav.config import obs_shape
 from hybridnav.env import GridNavEnv
 from hybridnav.evaluation.policies import LearnedPolicy
 from hybridnav.evaluation.runner import EvaluationSet
@@ -35,9 +35,9 @@ from hybridnav.training.checkpoint import (
     save_checkpoint,
 )
 from hybridnav.training.config import RunSettings, run_settings
-from hybridnav.training.metrics import EpisodeTracker
-from hybridnav.training.monitor import Monitor, flatten
+from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError
+from hybridnav.training.run_logger import RunLogger, flatten
 from hybridnav.worlds import Worlds
 
 log = logging.getLogger("hybridnav.train")
@@ -97,11 +97,6 @@ def _ignore_stop_signals() -> None:
     ``last.pt``) and then shuts the workers down, which would otherwise die mid-batch under it."""
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
-
-
-def obs_shape_of(world: WorldSettings) -> list[int]:
-    """One observation's shape, ``[2 * N_t, S, S]``."""
-    return [2 * world.fov.stack, world.fov.size, world.fov.size]
 
 
 def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[int], path: Path) -> None:
@@ -182,13 +177,13 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     t = settings.train
     run_dir = Path(run_dir)
     ckpt_dir = run_dir / "checkpoints"
-    obs_shape = obs_shape_of(settings.world)
+    shape = list(obs_shape(settings.world))  # one observation, [2 * N_t, S, S] (stored as a list)
 
     resume = None
     if t.resume is not None:
         resume_path = Path(t.resume)
         resume = load_checkpoint(resume_path)
-        check_resume(resume, config, obs_shape, resume_path)
+        check_resume(resume, config, shape, resume_path)
     total_batches = math.ceil(t.total_frames / t.frames_per_batch)  # documented: rounded up
     total_frames = total_batches * t.frames_per_batch
     if resume is not None and int(resume["frames"]) >= total_frames:
@@ -209,7 +204,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     evaluator = EvaluationSet(
         settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device, worlds=worlds
     )
-    algo = build_algorithm(settings, obs_shape, action_spec(device), device)
+    algo = build_algorithm(settings, shape, action_spec(device), device)
     frames, batches, best, last_eval = 0, 0, None, None
     if resume is not None:
         algo.load_state_dict(resume)
@@ -230,7 +225,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             "frames": frames,
             "batches": batches,
             "best_eval_success": best,
-            "obs_shape": obs_shape,
+            "obs_shape": shape,
             "num_actions": 5,
             "rng": {
                 "torch": torch.get_rng_state(),
@@ -238,8 +233,8 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             },
         }
 
-    monitor = Monitor(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
-    monitor.log_config(config, ("eval/success_rate", "train/success_rate"))
+    run_log = RunLogger(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
+    run_log.log_config(config, ("eval/success_rate", "train/success_rate"))
     warmup_batches = 0
     warm_start = t.imitation is not None and resume is None
     if warm_start:
@@ -247,9 +242,9 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
         tick = time.perf_counter()
         imitation.warm_start(
             algo.actor_net, t.imitation, settings.imitation, settings.world, settings.seed, device,
-            log_fn=lambda values, r: monitor.scalars(values, r),
+            log_fn=lambda values, r: run_log.scalars(values, r),
         )  # fmt: skip
-        monitor.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
+        run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
         warmup_batches = settings.imitation.critic_warmup_batches
 
     # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
@@ -266,7 +261,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
         run = evaluator.run(greedy, record=1 if t.eval_image else 0)
         m = run.metrics()
         last_eval = m["success_rate"]
-        monitor.scalars(
+        run_log.scalars(
             {
                 "eval/success_rate": m["success_rate"],
                 "eval/collision_rate": m["collision_rate"],
@@ -276,7 +271,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             frames,
         )
         if run.traces:  # the first episode, drawn as eval.py's renders draw it
-            monitor.image("eval/episode", render_episode_image(run.traces[0]), frames)
+            run_log.image("eval/episode", render_episode_image(run.traces[0]), frames)
         # best.pt of *this* run dir: a resumed run writes its own at its first evaluation, then
         # whenever the best over the whole run (the checkpoint's included) improves
         if best is None or last_eval > best or not (ckpt_dir / "best.pt").exists():
@@ -316,14 +311,14 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                 logs["train/fps"] = n / (now - tick)
                 logs["time/collect_fps"] = n / max(t_collected - tick, 1e-9)
                 logs["time/update_fps"] = n / max(now - t_collected, 1e-9)
-                monitor.scalars(logs, frames)
+                run_log.scalars(logs, frames)
                 if next_eval is not None and frames >= next_eval and frames < total_frames:
                     next_eval += t.eval_every * math.ceil((frames - next_eval + 1) / t.eval_every)
                     evaluate()
                 if next_ckpt is not None and frames >= next_ckpt:
                     next_ckpt += t.checkpoint_every * math.ceil((frames - next_ckpt + 1) / t.checkpoint_every)
                     save_checkpoint(last_path, payload())
-                monitor.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
+                run_log.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
                 if stop:
                     stopped_by = stop.signal_name
                     break
@@ -334,7 +329,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     finally:
         collector.shutdown()
         evaluator.close()
-        monitor.close()
+        run_log.close()
     if stopped_by:
         log.warning("stopped by %s at frame %d; checkpoint %s", stopped_by, frames, last_path)
     else:

@@ -1,5 +1,8 @@
 """TorchRL modules around the networks: the PPO actor and critic, the DQN Q-actor, greedy policies.
 
+(What drives the robot in ``eval.py``, classical planners and these learned modules wrapped, is
+:mod:`hybridnav.evaluation.policies`.)
+
 Every module reads ``"observation"`` (B, 2*N_t, S, S) float from a tensordict; actions are ``int64``
 ids of shape (B,) as the env's ``Categorical(5)`` action spec expects. With ``action_mask=True`` (the
 env runs with ``env.action_mask`` other than ``none``) they also read ``"action_mask"`` (B, 5) bool and

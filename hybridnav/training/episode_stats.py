@@ -1,4 +1,8 @@
-"""Episode statistics from collected batches (the ``train/*`` metrics)."""
+"""Training-episode statistics from collected batches (the ``train/*`` scalars): :class:`EpisodeTracker`.
+
+Not the evaluation's metrics (:mod:`hybridnav.evaluation.metrics`), which score whole evaluation episodes
+from the runner's records; these follow the training envs across collector batches.
+"""
 
 from __future__ import annotations
 

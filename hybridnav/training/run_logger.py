@@ -73,8 +73,9 @@ def make_logger(settings: LoggerSettings, run_dir: str | Path) -> Logger:
     raise ValueError(f"config key 'logger.name' names no logger: {settings!r}")
 
 
-class Monitor:
-    """A run's logger (:func:`make_logger`) and a progress bar (TTY) or periodic log lines.
+class RunLogger:
+    """Everything a training run reports: scalars, the config and images through its logger
+    (:func:`make_logger`), and progress on the console, as a bar (TTY) or periodic log lines.
 
     ``progress``: ``auto`` shows a tqdm bar when stderr is a terminal and log lines otherwise (CI,
     Hydra multirun, ``nohup``); ``bar`` / ``lines`` force one or the other.
