@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from hybridnav.config import WorldSettings, obs_shape, world_settings
+from hybridnav.env.encoding import BLOCKED, encode_worlds
 from hybridnav.env.pool import WorldPool
 from hybridnav.env.reward import descent_reward, guidance_reward
 from hybridnav.env.state import EnvState
@@ -30,8 +32,6 @@ MOVING = -1.0  # moving obstacle
 PATH_AHEAD = 1.0  # guidance cell not reached yet
 PATH_DONE = 0.5  # guidance cell already reached (paid); not used with guidance.replan
 GOAL = 2.0  # the goal, shown with or without guidance
-
-BLOCKED = -2  # grid value of static obstacles and of the padding outside the map
 
 
 class GridNavEnv(EnvBase):
@@ -184,8 +184,9 @@ class GridNavEnv(EnvBase):
             fixed_map=self.fixed_map,
             device=device,
             worlds=worlds,
+            encode=functools.partial(encode_worlds, half=self.half, replan=self._replan),
         )
-        self._encode_pool()
+        self._use_encoding()
         self._alloc_state()
 
     # ------------------------------------------------------------------ set-up
@@ -234,47 +235,19 @@ class GridNavEnv(EnvBase):
         """Pools generated so far (``self.pool.generation``)."""
         return self.pool.generation
 
-    def _encode_pool(self) -> None:
-        """Derive the flat padded arrays the observation and the dynamics read from the pool's worlds."""
-        w, h, p = self.pool.worlds, self.half, len(self.pool.worlds)
-        cell_dtype = torch.int16 if self.height * self.width < 2**15 else torch.int32
-        # One padded grid per world: BLOCKED for static obstacles and outside the map, -1 for a free
-        # cell off the guidance, else the cell's index along the guidance (one gather serves both).
-        grid = torch.full((p, self.hp, self.wp), BLOCKED, dtype=cell_dtype, device=self.device)
-        inner = w.path_index().view(p, self.height, self.width).to(cell_dtype)
-        grid[:, h : h + self.height, h : h + self.width] = inner.masked_fill(w.blocked, BLOCKED)
-        self._grid_flat = grid.view(-1)  # (P * Hp * Wp,)
+    def _use_encoding(self) -> None:
+        """Point the step's flat arrays at the pool's encoding (:mod:`hybridnav.env.encoding`, built in the
+        prefetch thread with the pool): ``_grid_flat`` (P * Hp * Wp,) guidance index / BLOCKED per padded
+        cell, ``_routes_flat`` (P * K * R,), and with ``guidance.replan`` ``_dist_flat`` (goal distances)
+        and ``_succ_flat`` (int32 flat padded index of each cell's descent successor)."""
+        enc = self.pool.encoding
+        self._grid_flat = enc.grid.reshape(-1)
+        self._routes_flat = enc.routes.reshape(-1)
+        self._route_stride = enc.routes.shape[2]
         if self._replan:
-            self._descent_tables()
-        self._routes_flat = w.routes.to(cell_dtype).reshape(-1)  # (P * K * R,)
-        self._route_stride = w.routes.shape[2]
-
-    def _descent_tables(self) -> None:
-        """With ``guidance.replan``: the pool's goal distances and descent successors, padded like the grid.
-
-        ``_dist_flat`` (P * Hp * Wp,) holds each cell's static distance to its world's goal (-1 blocked,
-        outside or cut off); ``_succ_flat`` (P * Hp * Wp,) int32 the flat padded index of the cell one
-        move closer, the first of up, down, left, right (the goal and unreachable cells: themselves).
-        """
-        w, h, hh, ww = self.pool.worlds, self.half, self.height, self.width
-        p = len(w)
-        dist = torch.full((p, self.hp, self.wp), -1, dtype=w.goal_dist.dtype, device=self.device)
-        dist[:, h : h + hh, h : h + ww] = w.goal_dist
-        inner = dist[:, h : h + hh, h : h + ww]  # (P, H, W)
-        neighbours = (  # (offset in the padded grid, distance of that neighbour (P, H, W))
-            (-self.wp, dist[:, h - 1 : h - 1 + hh, h : h + ww]),
-            (self.wp, dist[:, h + 1 : h + 1 + hh, h : h + ww]),
-            (-1, dist[:, h : h + hh, h - 1 : h - 1 + ww]),
-            (1, dist[:, h : h + hh, h + 1 : h + 1 + ww]),
-        )
-        offset = torch.zeros(p, hh, ww, dtype=torch.int32, device=self.device)
-        for off, nb in reversed(neighbours):  # the first one found wins
-            offset.masked_fill_((nb == inner - 1) & (inner > 0), off)
-        succ = torch.arange(p * self.hp * self.wp, dtype=torch.int32, device=self.device)
-        succ = succ.view(p, self.hp, self.wp)
-        succ[:, h : h + hh, h : h + ww] += offset
-        self._dist_flat = dist.view(-1)
-        self._succ_flat = succ.view(-1)
+            self._dist_flat = enc.dist.reshape(-1)
+            here = torch.arange(self._dist_flat.numel(), dtype=torch.int32, device=self.device)
+            self._succ_flat = here + enc.step.reshape(-1)
 
     def _alloc_state(self) -> None:
         n, k, dev = self.num_envs, self.num_obstacles, self.device
@@ -300,7 +273,7 @@ class GridNavEnv(EnvBase):
         pool replaces the old one, the running episodes keep their worlds (copied to its end)."""
         pool_ids, moved = self.pool.draw(count, self.world_id)
         if moved is not None:  # episodes in flight now point at their copies at the end of the pool
-            self._encode_pool()
+            self._use_encoding()
             self.world_id = moved
             self.route_base = self._route_offsets(self.world_id)
         return pool_ids
@@ -312,20 +285,20 @@ class GridNavEnv(EnvBase):
 
     def load_world(self, env_ids: torch.Tensor, pool_ids: torch.Tensor) -> None:
         """Start fresh episodes in envs ``env_ids`` on pool worlds ``pool_ids`` (both (n,) long)."""
-        w = self.pool.worlds
+        enc = self.pool.encoding
         self.world_id[env_ids] = pool_ids
-        start = w.start[pool_ids]
+        start = enc.start[pool_ids]
         self.pos[env_ids] = torch.stack(cell_to_rc(start, self.width), 1)
-        self.goal[env_ids] = w.goal[pool_ids]
-        self.path_len[env_ids] = w.path_len[pool_ids]
+        self.goal[env_ids] = enc.goal[pool_ids]
+        self.path_len[env_ids] = enc.path_len[pool_ids]
         self.progress[env_ids] = 0
         if self._replan:
-            self.best_dist[env_ids] = w.goal_dist.view(len(w), -1)[pool_ids, start].to(torch.int64)
+            self.best_dist[env_ids] = enc.start_dist[pool_ids]
         self.steps[env_ids] = 0
         self.obstacles.index[env_ids] = 0
         self.obstacles.direction[env_ids] = 1
-        self.obstacles.cell[env_ids] = w.routes[pool_ids, :, 0]
-        self.route_len[env_ids] = w.route_len[pool_ids]
+        self.obstacles.cell[env_ids] = enc.routes[pool_ids, :, 0].to(torch.int64)
+        self.route_len[env_ids] = enc.route_len[pool_ids]
         self.route_base[env_ids] = self._route_offsets(pool_ids)
 
     # ------------------------------------------------------------------ observation
@@ -523,7 +496,7 @@ class GridNavEnv(EnvBase):
         seed = int(seed) if seed is not None else 0
         self.rng.manual_seed(seed)
         self.pool.restart()  # a reseeded pool starts from scratch
-        self._encode_pool()
+        self._use_encoding()
         self._alloc_state()
 
     # ------------------------------------------------------------------ the state, read-only

@@ -8,12 +8,14 @@ worlds are drawn; the env owns what it derives from the worlds (its padded grids
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 import torch
 
 from hybridnav.config import WorldSettings
+from hybridnav.env.encoding import PoolEncoding, cat_encodings
 from hybridnav.worlds import Worlds, generate_worlds
 
 
@@ -54,8 +56,10 @@ class WorldPool:
         fixed_map: np.ndarray | None = None,
         device: torch.device | str = "cpu",
         worlds: Worlds | None = None,
+        encode: Callable[[Worlds], PoolEncoding] | None = None,
     ):
         self.device = torch.device(device)
+        self._encode = encode
         self.height, self.width = height, width
         self.num_obstacles = num_obstacles
         self.fixed = worlds is not None
@@ -64,12 +68,16 @@ class WorldPool:
         self._fixed_map = fixed_map
         self._given: Worlds | None = worlds.to(self.device) if worlds is not None else None
         self._executor: ThreadPoolExecutor | None = None  # created on the first prefetch
-        self._pending: Future[Worlds] | None = None  # the prefetched next pool, being generated
+        # the prefetched next pool and its encoding, being generated
+        self._pending: Future[tuple[Worlds, PoolEncoding | None]] | None = None
+        self._fresh: Worlds  # the current pool's own worlds
+        self._kept: Worlds | None = None  # copies of the in-flight worlds of the pool before
+        self._combined: Worlds | None = None  # _fresh then _kept, built when first read
+        self.encoding: PoolEncoding | None = None  # encode(worlds), kept in step with them
         self._queue = torch.zeros(0, dtype=torch.int64, device=self.device)  # pool indices, draw order
         self._queue_pos = 0  # next queue entry to draw
         self._passes_left = 0  # passes over this pool after the current one
         self.generation = -1
-        self.worlds: Worlds
         self.size = 0
         self.restart()
 
@@ -80,14 +88,38 @@ class WorldPool:
         again from its first world."""
         if self._given is not None:
             if self.generation < 0:
-                self.worlds = self._given
+                self._fresh, self._kept, self._combined = self._given, None, None
+                self.encoding = self._encode(self._given) if self._encode is not None else None
                 self.size = len(self._given)
                 self.generation = 0
             self._queue = torch.arange(self.size, device=self.device)
             self._queue_pos = 0
             return
         self.cancel_prefetch()
-        self._install(self._next_worlds(), None)
+        self._install(*self._next_worlds(), None)
+
+    @property
+    def worlds(self) -> Worlds:
+        """The pool's worlds: the current pool, then the in-flight worlds kept by :meth:`draw`
+        (concatenated when first read after a new pool; the env's step reads :attr:`encoding`)."""
+        if self._combined is None:
+            self._combined = self._fresh if self._kept is None else Worlds.cat(self._fresh, self._kept)
+        return self._combined
+
+    def _rows(self, idx: torch.Tensor) -> Worlds:
+        """The worlds at pool indices ``idx``, gathered from the current pool and the kept copies
+        without building their concatenation."""
+        if self._kept is None or self._combined is not None:
+            return self.worlds[idx]
+        n_fresh = len(self._fresh)
+        in_fresh = idx < n_fresh
+        if bool(in_fresh.all()):
+            return self._fresh[idx]
+        if not bool(in_fresh.any()):
+            return self._kept[idx - n_fresh]
+        order = torch.cat([in_fresh.nonzero().squeeze(1), (~in_fresh).nonzero().squeeze(1)])
+        parts = Worlds.cat(self._fresh[idx[in_fresh]], self._kept[idx[~in_fresh] - n_fresh])
+        return parts[torch.argsort(order)]
 
     def draw(self, count: int, in_flight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The pool indices (count,) long of the next ``count`` episodes' worlds.
@@ -105,19 +137,27 @@ class WorldPool:
                 self._queue_pos = 0
                 self._passes_left -= 1
             else:
-                moved = self._install(self._next_worlds(), in_flight)
+                moved = self._install(*self._next_worlds(), in_flight)
         steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
         self._queue_pos += count
         return self._queue[steps % self._queue.numel()], moved
 
-    def _install(self, fresh: Worlds, in_flight: torch.Tensor | None) -> torch.Tensor | None:
-        """Make ``fresh`` the pool (in-flight worlds appended) and start its first pass."""
+    def _install(
+        self, fresh: Worlds, encoding: PoolEncoding | None, in_flight: torch.Tensor | None
+    ) -> torch.Tensor | None:
+        """Make ``fresh`` (encoded as ``encoding``) the pool, in-flight worlds appended, and start its
+        first pass. Only the in-flight rows are copied: the worlds' concatenation is built lazily."""
         if in_flight is None:
-            self.worlds = fresh
+            self._kept = None
+            self.encoding = encoding
             moved = None
         else:
-            self.worlds = Worlds.cat(fresh, self.worlds[in_flight])
+            kept = self._rows(in_flight)
+            if encoding is not None:
+                encoding = cat_encodings(encoding, self.encoding.take(in_flight))
+            self._kept, self.encoding = kept, encoding
             moved = torch.arange(in_flight.numel(), device=self.device) + len(fresh)
+        self._fresh, self._combined = fresh, None
         self.size = len(fresh)
         self._queue = torch.randperm(len(fresh), generator=self._rng, device=self.device)
         self._queue_pos = 0
@@ -126,11 +166,11 @@ class WorldPool:
         return moved
 
     # ------------------------------------------------------------------ generation
-    def _generate(self, seed: int) -> Worlds:
+    def _generate(self, seed: int) -> tuple[Worlds, PoolEncoding | None]:
         s = self._settings
         gen = torch.Generator(device=self.device)
         gen.manual_seed(seed)
-        return generate_worlds(
+        worlds = generate_worlds(
             s.map.pool_size,
             self.num_obstacles,
             gen,
@@ -140,11 +180,12 @@ class WorldPool:
             fixed_map=self._fixed_map,
             device=self.device,
         )
+        return worlds, (self._encode(worlds) if self._encode is not None else None)
 
     def _pool_seed(self) -> int:
         return int(torch.randint(0, 2**62, (1,), generator=self._rng, device=self.device))
 
-    def _next_worlds(self) -> Worlds:
+    def _next_worlds(self) -> tuple[Worlds, PoolEncoding | None]:
         """The next pool: the prefetched one if any, else generated now; with ``map.prefetch`` the
         generation of the one after it starts in the background."""
         pending, self._pending = self._pending, None
