@@ -124,10 +124,11 @@ def main() -> None:
     print(f"collection: {frames / collect:10,.0f} frames/s")
     print(f"update:     {frames / update:10,.0f} frames/s")
     print(f"overall:    {frames / (collect + update):10,.0f} frames/s (target {TARGET_FPS:,})")
-    print(
-        f"update GFLOP/s: {achieved:.1f} achieved vs {peak:.1f} for a plain ({mb}x{in_features}) @ "
-        f"({in_features}x{h}) matmul ({100 * achieved / peak:.0f}%)"
-    )
+    if s.model.name == "mlp":  # the FLOP count above is the MLP's
+        print(
+            f"update GFLOP/s: {achieved:.1f} achieved vs {peak:.1f} for a plain ({mb}x{in_features}) @ "
+            f"({in_features}x{h}) matmul ({100 * achieved / peak:.0f}%)"
+        )
     print(f"5M frames at this rate: {5e6 / (frames / (collect + update)) / 60:.1f} min")
 
 

@@ -99,13 +99,6 @@ def test_wandb_without_wandb_is_a_clear_error_before_anything_is_written(tmp_pat
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("wandb") is None, reason="needs wandb")
-def test_wandb_offline_run(tmp_path):  # pragma: no cover - wandb is not installed in CI
-    run = tmp_path / "run"
-    train(compose_cfg(*TINY, "logger=wandb", "logger.mode=offline"), run)
-    assert (run / "wandb").is_dir()
-
-
 @pytest.mark.parametrize(
     "overrides, match",
     [

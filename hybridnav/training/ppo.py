@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,7 +27,6 @@ LOSS_TERMS = {
 LOSS_KEYS = (
     "observation", "action", "action_log_prob", "advantage", "value_target", "state_value", "action_mask",
 )  # fmt: skip
-PRECISIONS = ("fp32", "bf16")  # train.precision: the loss's forward pass in float32 or bf16 autocast
 HIDDEN_KEYS = ("hidden_actor", "hidden_critic")  # the fused first layers' outputs, read by the loss
 DIAGNOSTICS = {
     "entropy": "train/entropy",
@@ -72,13 +70,7 @@ class PPO:
         device: torch.device,
         action_mask: bool = False,
         fuse: bool = True,
-        precision: str = "fp32",
     ):
-        if precision not in PRECISIONS:
-            raise ValueError(
-                f"config key 'train.precision' must be one of {list(PRECISIONS)}, got {precision!r}"
-            )
-        self.precision = precision
         self.settings = s = settings
         self.name = s.name
         self.device = device
@@ -124,13 +116,6 @@ class PPO:
         self.params = [*self.actor_net.parameters(), *self.critic_net.parameters()]
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
 
-    def _autocast(self):
-        """bf16 autocast for the loss's forward pass with ``train.precision=bf16`` (weights, gradients and
-        optimizer state stay fp32); a no-op for fp32."""
-        if self.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
-
     def greedy(self):
         """Argmax-of-logits policy sharing the actor's weights (over allowed actions when masked)."""
         return greedy_policy(self.actor_net, self.action_mask)
@@ -158,11 +143,10 @@ class PPO:
             epoch = self.buffer.sample()
             for i in range(self.minibatches):
                 mb = epoch[i * m : (i + 1) * m]
-                with self._autocast():
-                    if self.fused:
-                        hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
-                        mb.update(dict(zip(HIDDEN_KEYS, hidden, strict=True)))
-                    out = self.loss(mb)
+                if self.fused:
+                    hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
+                    mb.update(dict(zip(HIDDEN_KEYS, hidden, strict=True)))
+                out = self.loss(mb)
                 terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
                 step_terms = terms if train_actor else {"loss_critic": terms["loss_critic"]}
                 flags.append(deferred_step(self.optimizer, step_terms, self.params, s.max_grad_norm))

@@ -116,11 +116,10 @@ hydra:
     - eval.progress=false
     - policy=ppo
     - checkpoint=models/hybrid_shielded.pt
-    - eval.actions=greedy
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=models/hybrid_shielded.pt,eval.actions=greedy,eval.progress=false,policy=ppo
+    override_dirname: checkpoint=models/hybrid_shielded.pt,eval.progress=false,policy=ppo
     id: ???
     num: ???
     config_name: eval
@@ -134,18 +133,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/dynamic50/hybrid_shielded
+    output_dir: /work/evalwt/results/dynamic50/hybrid_shielded
     choices:
       policy: ppo
       fov: paper
@@ -153,6 +152,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: random
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

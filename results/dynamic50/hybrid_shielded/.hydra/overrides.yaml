@@ -1,4 +1,3 @@
 - eval.progress=false
 - policy=ppo
 - checkpoint=models/hybrid_shielded.pt
-- eval.actions=greedy

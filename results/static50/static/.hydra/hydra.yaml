@@ -134,18 +134,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/static50/static
+    output_dir: /work/evalwt/results/static50/static
     choices:
       policy: ppo
       fov: paper
@@ -153,6 +153,7 @@ hydra:
       guidance: 'on'
       env: static
       map: random
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -31,7 +31,7 @@ fov:
   moving_value: -1.0
 policy:
   name: ppo
-checkpoint: /work/exp/v3/hybrid_dense_imitation.pt
+checkpoint: models/hybrid_dense_imitation.pt
 eval:
   episodes: 500
   seed: 12345

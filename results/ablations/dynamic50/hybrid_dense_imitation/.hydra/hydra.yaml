@@ -115,11 +115,11 @@ hydra:
     task:
     - eval.progress=false
     - policy=ppo
-    - checkpoint=/work/exp/v3/hybrid_dense_imitation.pt
+    - checkpoint=models/hybrid_dense_imitation.pt
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=/work/exp/v3/hybrid_dense_imitation.pt,eval.progress=false,policy=ppo
+    override_dirname: checkpoint=models/hybrid_dense_imitation.pt,eval.progress=false,policy=ppo
     id: ???
     num: ???
     config_name: eval
@@ -133,18 +133,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/ablations/dynamic50/hybrid_dense_imitation
+    output_dir: /work/evalwt/results/ablations/dynamic50/hybrid_dense_imitation
     choices:
       policy: ppo
       fov: paper
@@ -152,6 +152,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: random
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

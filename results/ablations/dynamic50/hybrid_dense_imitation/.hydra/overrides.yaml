@@ -1,3 +1,3 @@
 - eval.progress=false
 - policy=ppo
-- checkpoint=/work/exp/v3/hybrid_dense_imitation.pt
+- checkpoint=models/hybrid_dense_imitation.pt

@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/den312d.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/den312d.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true

@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/maze-32-32-2.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/maze-32-32-2.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true

@@ -136,18 +136,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/movingai/random-32-32-20/astar_replan
+    output_dir: /work/evalwt/results/movingai/random-32-32-20/astar_replan
     choices:
       policy: astar_replan
       fov: paper
@@ -155,6 +155,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: movingai
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/random-64-64-20.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/random-64-64-20.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true

@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/room-64-64-8.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/room-64-64-8.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true

@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/warehouse-10-20-10-2-1.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/warehouse-10-20-10-2-1.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true

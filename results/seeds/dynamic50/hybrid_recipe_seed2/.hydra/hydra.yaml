@@ -133,18 +133,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/seeds/dynamic50/hybrid_recipe_seed2
+    output_dir: /work/evalwt/results/seeds/dynamic50/hybrid_recipe_seed2
     choices:
       policy: ppo
       fov: paper
@@ -152,6 +152,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: random
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -137,18 +137,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/speed/100x100/astar_replan
+    output_dir: /work/evalwt/results/speed/100x100/astar_replan
     choices:
       policy: astar_replan
       fov: paper
@@ -156,6 +156,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: random
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

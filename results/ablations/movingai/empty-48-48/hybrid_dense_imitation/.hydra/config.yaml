@@ -1,9 +1,9 @@
 map:
   kind: movingai
-  path: data/movingai/empty-48-48.map
   height: null
   width: null
   static_density: null
+  path: data/movingai/empty-48-48.map
   pool_size: 1024
   pool_reuse: 1
   prefetch: true
@@ -31,7 +31,7 @@ fov:
   moving_value: -1.0
 policy:
   name: ppo
-checkpoint: /work/exp/v3/hybrid_dense_imitation.pt
+checkpoint: models/hybrid_dense_imitation.pt
 eval:
   episodes: 100
   seed: 12345

@@ -119,11 +119,11 @@ hydra:
     - eval.episodes=100
     - eval.pool_size=100
     - policy=ppo
-    - checkpoint=/work/exp/v3/hybrid_dense_imitation.pt
+    - checkpoint=models/hybrid_dense_imitation.pt
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=/work/exp/v3/hybrid_dense_imitation.pt,eval.episodes=100,eval.pool_size=100,eval.progress=false,map.path=data/movingai/empty-48-48.map,map=movingai,policy=ppo
+    override_dirname: checkpoint=models/hybrid_dense_imitation.pt,eval.episodes=100,eval.pool_size=100,eval.progress=false,map.path=data/movingai/empty-48-48.map,map=movingai,policy=ppo
     id: ???
     num: ???
     config_name: eval
@@ -137,18 +137,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/evalwt
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/conf
+    - path: /work/evalwt/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/results/ablations/movingai/empty-48-48/hybrid_dense_imitation
+    output_dir: /work/evalwt/results/ablations/movingai/empty-48-48/hybrid_dense_imitation
     choices:
       policy: ppo
       fov: paper
@@ -156,6 +156,7 @@ hydra:
       guidance: 'on'
       env: dynamic
       map: movingai
+      schema@_global_: eval
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -4,4 +4,4 @@
 - eval.episodes=100
 - eval.pool_size=100
 - policy=ppo
-- checkpoint=/work/exp/v3/hybrid_dense_imitation.pt
+- checkpoint=models/hybrid_dense_imitation.pt

@@ -1,0 +1,4 @@
+- policy=ppo
+- checkpoint=/work/exp/A_default/checkpoints/last.pt
+- eval.progress=false
+- eval.num_envs=100
