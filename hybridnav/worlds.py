@@ -392,10 +392,7 @@ def generate_worlds(
     need = 2 + 2 * k  # goal, start, obstacle starts and goals, all distinct
     ddtype = np.int16 if dist_dtype(height, width) == torch.int16 else np.int32
 
-    blocked = np.zeros((count, n_cells), dtype=np.bool_)
-    goal = np.zeros(count, dtype=np.int64)
-    dist = np.zeros((count, n_cells), dtype=ddtype)
-    comp = np.zeros(count, dtype=np.int64)
+    blocked = goal = dist = None
     todo = np.arange(count)
     for _attempt in range(MAX_ATTEMPTS):
         n = todo.size
@@ -406,19 +403,11 @@ def generate_worlds(
         if not maps.size or (n and bool(maps.all(1).any())):
             raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
         g, d, sizes = np.zeros(n, np.int64), np.empty((n, n_cells), ddtype), np.zeros(n, np.int64)
-        _split(
-            _goals_and_fields,
-            n,
-            workers,
-            maps,
-            _uniform(generator, n),
-            height,
-            width,
-            g,
-            d,
-            sizes,
-        )
-        blocked[todo], goal[todo], dist[todo], comp[todo] = maps, g, d, sizes
+        _split(_goals_and_fields, n, workers, maps, _uniform(generator, n), height, width, g, d, sizes)
+        if blocked is None:  # the first round draws every world: its arrays are the result
+            blocked, goal, dist = maps, g, d
+        else:  # redraws of the worlds whose goal's component was too small
+            blocked[todo], goal[todo], dist[todo] = maps, g, d
         todo = todo[sizes < need]
         if todo.size == 0:
             break
