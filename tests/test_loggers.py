@@ -4,39 +4,26 @@ from __future__ import annotations
 
 import csv
 import importlib.util
-import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from PIL import Image
 
 from hybridnav.evaluation.curves import read_scalars
 from hybridnav.training import run_settings, train
 from hybridnav.training.run_logger import CSV_DIR, HPARAMS_RUN, RunLogger
 
-CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
+from conftest import TINY_RUN, compose_cfg
+
 # Two batches on a 10x10 map; evaluated at 256 (periodic) and 512 (final), each with an episode image.
 TINY = [
-    "map.height=10",
-    "map.width=10",
-    "map.pool_size=8",
-    "map.pool_reuse=4",
+    *TINY_RUN,
     "train.total_frames=512",
-    "train.num_envs=16",
-    "train.frames_per_batch=256",
     "train.eval_every=256",
     "train.eval_episodes=4",
     "train.checkpoint_every=0",
     "algo.minibatch_size=128",
-    "train.num_threads=1",
-    "train.progress=lines",
 ]
-
-
-def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 def test_tensorboard_run_is_read_by_the_curves_reader(tmp_path):

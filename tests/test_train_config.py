@@ -23,26 +23,11 @@ from hybridnav.training import DivergedError, run_settings, train
 from hybridnav.training.algorithms import ALGORITHMS, DQN_NAMES, PPO_NAMES
 from hybridnav.training.episode_stats import EpisodeTracker
 
+from conftest import TINY_RUN, compose_cfg
+
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 ROOT = Path(CONF).parent
-TINY = [
-    "map.height=10",
-    "map.width=10",
-    "map.pool_size=8",
-    "map.pool_reuse=4",
-    "train.total_frames=512",
-    "train.num_envs=16",
-    "train.frames_per_batch=256",
-    "algo.minibatch_size=128",
-    "train.eval_episodes=4",
-    "train.num_threads=1",
-    "train.progress=lines",
-]
-
-
-def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base=VERSION_BASE):
-        return compose("config", overrides=list(overrides))
+TINY = [*TINY_RUN, "train.total_frames=512", "algo.minibatch_size=128", "train.eval_episodes=4"]
 
 
 def test_defaults_validate_and_follow_the_paper():
