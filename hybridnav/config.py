@@ -308,14 +308,20 @@ MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSchema, "cnn": CNNSchema}
 
 
 @dataclass
-class TrainConfig:
-    """Root of ``conf/config.yaml`` (``train.py``), ConfigStore ``schema/config``."""
+class _WorldNodes:
+    """The nodes both roots share: what a world is (the env's :class:`WorldSettings`)."""
 
     map: MapSettings = field(default_factory=MapSettings)
     env: EnvSettings = field(default_factory=EnvSettings)
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
     reward: RewardSettings = field(default_factory=RewardSettings)
     fov: FovSettings = field(default_factory=FovSettings)
+
+
+@dataclass
+class TrainConfig(_WorldNodes):
+    """Root of ``conf/config.yaml`` (``train.py``), ConfigStore ``schema/config``."""
+
     algo: Any = MISSING  #: typed by the option's schema (``schema/algo/*``)
     model: Any = MISSING  #: ``schema/model/*``
     logger: Any = MISSING  #: ``schema/logger/*``
@@ -325,14 +331,9 @@ class TrainConfig:
 
 
 @dataclass
-class EvalConfig:
+class EvalConfig(_WorldNodes):
     """Root of ``conf/eval.yaml`` (``eval.py``), ConfigStore ``schema/eval``."""
 
-    map: MapSettings = field(default_factory=MapSettings)
-    env: EnvSettings = field(default_factory=EnvSettings)
-    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
-    reward: RewardSettings = field(default_factory=RewardSettings)
-    fov: FovSettings = field(default_factory=FovSettings)
     policy: PolicySettings = field(default_factory=PolicySettings)
     checkpoint: str | None = None  #: trained model for policy=ppo / dqn
     eval: EvalSettings = field(default_factory=EvalSettings)

@@ -146,15 +146,8 @@ def _generate_worlds_torch(
     device: torch.device | str = "cpu",
     wave_bytes: int = 96 * 2**20,
 ) -> Worlds:
-    """Generate ``count`` solvable worlds.
-
-    Either a fixed map (``fixed_map``, bool (H, W), True = blocked) shared by all worlds, or a new
-    random map per world (``height``, ``width``, ``density``). The goal is drawn uniformly among free
-    cells; start and the obstacles' starts and goals are distinct free cells drawn uniformly from the
-    goal's connected component, so every route exists. A draw whose component is too small is
-    redrawn (new map for random maps, new goal for a fixed map); after ``MAX_ATTEMPTS`` rounds a
-    ``ValueError`` explains that the map cannot hold the robot and its obstacles.
-    """
+    """:func:`generate_worlds` with ``backend="torch"``: the batched bit-packed BFS planner on ``device``
+    (same contract; ``wave_bytes`` bounds the stored BFS waves per chunk of searches)."""
     device = torch.device(device)
     if fixed_map is not None:
         fixed = torch.as_tensor(np.asarray(fixed_map), dtype=torch.bool, device=device)
@@ -187,11 +180,7 @@ def _generate_worlds_torch(
         if todo.numel() == 0:
             break
     else:
-        raise ValueError(
-            f"cannot place start, goal and {num_obstacles} moving obstacles: after {MAX_ATTEMPTS} draws the "
-            f"map (H={height}, W={width}, static density={density}) still has no connected free area of "
-            f"{need} cells; lower map.static_density or env.dynamic_density, or use a larger map"
-        )
+        raise _too_small(num_obstacles, need, height, width, density)
 
     allowed = (goal_dist >= 0).view(count, n_cells)  # the goal's connected component
     allowed.scatter_(1, goal.unsqueeze(1), False)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from hybridnav.worlds import Worlds
+from hybridnav.worlds import Worlds, dist_dtype
 
 BLOCKED = -2  # grid value of static obstacles and of the padding outside the map
 
@@ -61,11 +61,6 @@ def cat_encodings(a: PoolEncoding, b: PoolEncoding) -> PoolEncoding:
     return PoolEncoding(routes=torch.cat([_pad_routes(a.routes, r), _pad_routes(b.routes, r)]), **out)
 
 
-def cell_dtype(height: int, width: int) -> torch.dtype:
-    """The compact dtype of grid values and route cells on H x W maps."""
-    return torch.int16 if height * width < 2**15 else torch.int32
-
-
 def encode_worlds(worlds: Worlds, half: int, replan: bool) -> PoolEncoding:
     """Encode ``worlds`` for a field of view of ``2 * half + 1`` cells (padding ``half`` on every side).
 
@@ -77,7 +72,8 @@ def encode_worlds(worlds: Worlds, half: int, replan: bool) -> PoolEncoding:
     blocked = worlds.blocked.cpu().numpy()
     p, hh, ww = blocked.shape
     hp, wp = hh + 2 * half, ww + 2 * half
-    dtype = np.int16 if cell_dtype(hh, ww) == torch.int16 else np.int32
+    # every cell index and guidance index is < H * W: the goal field's compact dtype fits them too
+    dtype = np.int16 if dist_dtype(hh, ww) == torch.int16 else np.int32
     path, path_len = worlds.path.cpu().numpy(), worlds.path_len.cpu().numpy()
     start = worlds.start.cpu().numpy()
     grid = np.empty((p, hp, wp), dtype=dtype)
