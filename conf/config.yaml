@@ -27,6 +27,7 @@ train:
   collector: single  # single (Collector) or multi (MultiSyncCollector, num_workers processes)
   num_workers: 2
   num_threads: null  # torch threads in the trainer; null = torch default
+  precision: fp32  # fp32, or bf16: the networks' large products in bfloat16 (autocast), the rest float32
   eval_every: 500000  # frames between greedy evaluations on the fixed eval worlds (0: end only)
   eval_episodes: 256  # fixed eval worlds, seeded seed + eval_seed_offset (disjoint from training); +-6 points
   eval_seed_offset: 10000

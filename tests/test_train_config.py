@@ -59,6 +59,7 @@ def test_defaults_validate_and_follow_the_paper():
         ("algo.minibatch_size=3000", "algo.minibatch_size"),
         ("train.collector=ray", "train.collector"),
         ("train.device=tpu", "train.device"),
+        ("train.precision=fp16", "train.precision"),
         ("algo.lr=-1", "algo.lr"),
         ("+train.epochs=3", "train.epochs"),
         ("+algo.eps_start=0.5", "algo.eps_start"),  # a DQN key under PPO is unknown

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
@@ -37,7 +38,8 @@ map
 """
 
 
-def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16 must learn as well to be worth offering
+def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision):
     map_file = tmp_path / "tiny.map"
     map_file.write_text(TINY_MAP)
     overrides = [
@@ -54,6 +56,7 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path):
         "train.eval_image=false",
         "train.num_threads=1",
         "train.progress=lines",
+        f"train.precision={precision}",
     ]
     with initialize_config_dir(config_dir=CONF, version_base=None):
         cfg = compose("config", overrides=overrides)

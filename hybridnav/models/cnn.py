@@ -33,7 +33,13 @@ class CNN(nn.Module):
         channels: output channels of each convolution, at least one.
         strides: stride of each convolution (1 or 2), as many as ``channels``.
         hidden: width of the fully connected hidden layer.
+
+    ``compute_dtype`` (set by :func:`~hybridnav.models.precision.set_precision`) is the autocast dtype of
+    the convolutions and the hidden layer; None (the default) is plain float32. The output layer, and
+    so the logits or values, stay float32.
     """
+
+    compute_dtype: torch.dtype | None = None
 
     def __init__(
         self,
@@ -67,6 +73,9 @@ class CNN(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         # obs: (*B, 2*N_t, S, S) float -> (*B, out_features)
         lead = obs.shape[: obs.dim() - 3]
-        x = self.encoder(obs.reshape(-1, *self.obs_shape))  # (prod B, C_last, S', S')
-        x = self.out(torch.relu(self.hidden(x.flatten(1))))
+        dtype = self.compute_dtype
+        with torch.autocast(obs.device.type, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+            x = self.encoder(obs.reshape(-1, *self.obs_shape))  # (prod B, C_last, S', S')
+            x = self.hidden(x.flatten(1))
+        x = self.out(torch.relu(x.float()))
         return x.view(*lead, x.shape[-1])

@@ -8,6 +8,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from hybridnav.models.precision import mixed_linear
+
 
 class MLP(nn.Module):
     """``flatten -> Linear(in, hidden) -> ReLU -> Linear(hidden, out)``.
@@ -20,7 +22,12 @@ class MLP(nn.Module):
         obs_shape: shape of one observation, e.g. ``(6, 15, 15)``; leading batch dims are kept.
         out_features: logits, Q-values or 1 for a value.
         hidden: width of the hidden layer.
+
+    ``compute_dtype`` (set by :func:`~hybridnav.models.precision.set_precision`) is the autocast dtype of
+    the first layer's product; None (the default) is plain float32.
     """
+
+    compute_dtype: torch.dtype | None = None
 
     def __init__(self, obs_shape: Sequence[int], out_features: int, hidden: int = 128):
         super().__init__()
@@ -32,7 +39,8 @@ class MLP(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         # obs: (*B, 2*N_t, S, S) float -> (*B, out_features)
         x = obs.reshape(*obs.shape[: obs.dim() - len(self.obs_shape)], self.in_features)
-        return self.out(torch.relu(self.hidden(x)))
+        h = mixed_linear(x, self.hidden.weight, self.hidden.bias, self.compute_dtype)
+        return self.out(torch.relu(h))
 
 
 class MLPHead(nn.Module):
@@ -52,9 +60,11 @@ def fused_first_layers(nets: Sequence[MLP], obs: torch.Tensor) -> tuple[torch.Te
 
     The layers' weights and biases are concatenated (with gradients flowing back to each), so the result
     is the same as ``net.hidden(flat_obs)`` for each net, in one ``(B, in) @ (in, sum of hidden)`` product
-    instead of one per net.
+    instead of one per net, at the first net's ``compute_dtype`` (all of them are set together by
+    :func:`~hybridnav.models.precision.set_precision`).
     """
     x = obs.reshape(*obs.shape[: obs.dim() - len(nets[0].obs_shape)], nets[0].in_features)
     weight = torch.cat([n.hidden.weight for n in nets])
     bias = torch.cat([n.hidden.bias for n in nets])
-    return torch.nn.functional.linear(x, weight, bias).split([n.hidden.out_features for n in nets], dim=-1)
+    hidden = mixed_linear(x, weight, bias, nets[0].compute_dtype)
+    return hidden.split([n.hidden.out_features for n in nets], dim=-1)

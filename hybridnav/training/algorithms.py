@@ -16,6 +16,7 @@ from torchrl.data import TensorSpec
 
 from hybridnav.config import ALGO_SCHEMAS, DQNSettings, PPOSettings
 from hybridnav.models import uses_action_mask
+from hybridnav.models.precision import set_precision
 
 if TYPE_CHECKING:
     from hybridnav.training.config import RunSettings
@@ -59,8 +60,8 @@ DQN_NAMES = names_of("dqn")
 def build_algorithm(
     settings: RunSettings, obs_shape: Sequence[int], action_spec: TensorSpec, device: torch.device
 ) -> PPO | DQN:
-    """PPO for ``ppo`` / ``ppo_paper``, DQN for ``dqn``; networks from ``settings.model``, masked actors
-    when ``settings.world.env.action_mask`` is not ``none``."""
+    """PPO for ``ppo`` / ``ppo_paper``, DQN for ``dqn``; networks from ``settings.model`` at
+    ``settings.train.precision``, masked actors when ``settings.world.env.action_mask`` is not ``none``."""
     # The learners are imported here, not at the top: they import the settings of hybridnav.training.config,
     # which reads this table.
     from hybridnav.training.dqn import DQN
@@ -71,4 +72,6 @@ def build_algorithm(
         raise ValueError(f"config key 'algo.name' must be one of {ALGO_NAMES}, got {a.name!r}")
     cls = {"ppo": PPO, "dqn": DQN}[ALGORITHMS[a.name].family]
     masked = uses_action_mask(settings.world.env)  # env.action_mask: the actors read "action_mask"
-    return cls(a, settings.model, obs_shape, action_spec, settings.train.frames_per_batch, device, masked)
+    algo = cls(a, settings.model, obs_shape, action_spec, settings.train.frames_per_batch, device, masked)
+    set_precision(algo.networks, settings.train.precision)  # train.precision: fp32 or bf16 products
+    return algo

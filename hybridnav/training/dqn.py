@@ -80,6 +80,11 @@ class DQN:
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
         self.frames_seen = 0
 
+    @property
+    def networks(self) -> tuple[torch.nn.Module, ...]:
+        """The trained network (the target network is a copy of its parameters in the loss)."""
+        return (self.q_net,)
+
     def greedy(self):
         """Argmax-of-Q policy sharing the online network's weights (over allowed actions when masked)."""
         return greedy_policy(self.q_net, self.action_mask)

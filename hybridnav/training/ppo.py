@@ -113,8 +113,14 @@ class PPO:
             batch_size=(frames_per_batch // s.minibatch_size) * s.minibatch_size,
         )
         self.minibatches = frames_per_batch // s.minibatch_size
+        self._epoch: TensorDictBase | None = None  # one epoch's gathered minibatches, reused (_draw_epoch)
         self.params = [*self.actor_net.parameters(), *self.critic_net.parameters()]
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
+
+    @property
+    def networks(self) -> tuple[torch.nn.Module, ...]:
+        """The trained networks (actor, critic)."""
+        return (self.actor_net, self.critic_net)
 
     def greedy(self):
         """Argmax-of-logits policy sharing the actor's weights (over allowed actions when masked)."""
@@ -128,6 +134,9 @@ class PPO:
         s = self.settings
         batch = batch.exclude("logits").copy()  # shallow: the caller's batch is left as it was
         batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
+        dtype = self.actor_net.compute_dtype  # train.precision=bf16: the networks round their inputs to it
+        if dtype is not None:  # so round the observations once here (the same values autocast would use)
+            batch.set("observation", batch.get("observation").to(dtype))  # and gather half the bytes
         with torch.no_grad():
             batch.set("state_value", self.critic_net(batch.get("observation")))
             batch.set(("next", "state_value"), self.critic_net(batch.get(("next", "observation"))))
@@ -140,7 +149,7 @@ class PPO:
         steps = 0
         m = self.minibatch_size
         for _ in range(s.epochs):
-            epoch = self.buffer.sample()
+            epoch = self._draw_epoch()
             for i in range(self.minibatches):
                 mb = epoch[i * m : (i + 1) * m]
                 if self.fused:
@@ -164,6 +173,22 @@ class PPO:
         logs = {names[k]: float(v) for k, v in means.items()}
         logs["loss/total"] = sum(logs[LOSS_TERMS[k]] for k in LOSS_TERMS if k in means)
         return logs
+
+    def _draw_epoch(self) -> TensorDictBase:
+        """The stored batch in the order of one draw of the buffer's sampler (a permutation without
+        replacement), gathered into tensors allocated once: the same data as ``self.buffer.sample()``,
+        without allocating (and page-faulting) a fresh copy of every observation for every epoch."""
+        index, _ = self.buffer.sampler.sample(self.buffer.storage, self.buffer.batch_size)
+        stored = self.buffer.storage[:]  # views of the storage
+        if (
+            self._epoch is None
+            or self._epoch.batch_size != index.shape
+            or set(self._epoch.keys(True, True)) != set(stored.keys(True, True))
+        ):
+            self._epoch = stored[: index.numel()].clone()
+        for key, src in stored.items(True, True):
+            torch.index_select(src, 0, index, out=self._epoch.get(key))
+        return self._epoch
 
     def on_batch(self, frames: int) -> None:
         """Called after every collected batch (PPO anneals by :meth:`set_progress` instead)."""

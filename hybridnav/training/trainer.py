@@ -25,6 +25,7 @@ from hybridnav.env import GridNavEnv
 from hybridnav.evaluation.policies import LearnedPolicy
 from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import action_spec
+from hybridnav.models.precision import full_precision
 from hybridnav.rendering import render_episode_image
 from hybridnav.training import imitation
 from hybridnav.training.algorithms import build_algorithm
@@ -258,7 +259,8 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
 
     def evaluate() -> None:
         nonlocal best, last_eval
-        run = evaluator.run(greedy, record=1 if t.eval_image else 0)
+        with full_precision(algo.networks):  # evaluations in float32, as eval.py's, at any train.precision
+            run = evaluator.run(greedy, record=1 if t.eval_image else 0)
         m = run.metrics()
         last_eval = m["success_rate"]
         run_log.scalars(

@@ -1,0 +1,149 @@
+"""train.precision=bf16: the large products run in bfloat16, everything the user keeps stays float32."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from torchrl.collectors import Collector
+
+from hybridnav.env import make_env
+from hybridnav.models import action_spec
+from hybridnav.models.cnn import CNN
+from hybridnav.models.mlp import MLP, fused_first_layers
+from hybridnav.models.precision import full_precision, set_precision
+from hybridnav.training.algorithms import build_algorithm
+from hybridnav.training.config import run_settings
+
+from conftest import compose_cfg
+
+OBS = (6, 15, 15)
+
+
+def _obs(n=64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 3, (n, *OBS), generator=g).float() * torch.rand(n, *OBS, generator=g)
+
+
+def test_bf16_mlp_rounds_the_first_layers_inputs_and_weights_and_returns_float32():
+    torch.manual_seed(0)
+    net = MLP(OBS, 5)
+    x = _obs()
+    plain = net(x)
+    set_precision([net], "bf16")
+    assert net.compute_dtype is torch.bfloat16
+    mixed = net(x)
+    assert mixed.dtype == torch.float32
+    # the same product with inputs and weights rounded to bfloat16 (float32 accumulation, bf16 result)
+    flat = x.reshape(len(x), -1)
+    h = (
+        (flat.bfloat16().float() @ net.hidden.weight.bfloat16().float().T + net.hidden.bias)
+        .bfloat16()
+        .float()
+    )
+    reference = net.out(torch.relu(h))
+    torch.testing.assert_close(mixed, reference, rtol=2e-2, atol=2e-3)
+    assert not torch.allclose(mixed, plain, rtol=0, atol=1e-6)  # bf16 really ran: it rounds
+    torch.testing.assert_close(mixed, plain, rtol=5e-2, atol=5e-3)  # and stays close to float32
+    mixed.sum().backward()
+    assert all(p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters())
+
+
+def test_bf16_fused_first_layers_equal_each_nets_bf16_layer():
+    torch.manual_seed(1)
+    nets = [MLP(OBS, 5), MLP(OBS, 1)]
+    set_precision(nets, "bf16")
+    x = _obs()
+    for fused, net in zip(fused_first_layers(nets, x), nets, strict=True):
+        assert fused.dtype == torch.float32
+        alone = (
+            net.hidden.weight.bfloat16() @ x.reshape(len(x), -1).bfloat16().T
+        ).T.float() + net.hidden.bias
+        torch.testing.assert_close(fused, alone, rtol=2e-2, atol=2e-3)
+
+
+def test_bf16_cnn_outputs_float32_and_close_to_fp32():
+    torch.manual_seed(2)
+    net = CNN(OBS, 5)
+    x = _obs()
+    plain = net(x)
+    set_precision([net], "bf16")
+    mixed = net(x)
+    assert mixed.dtype == torch.float32
+    assert not torch.allclose(mixed, plain, rtol=0, atol=1e-6)
+    torch.testing.assert_close(mixed, plain, rtol=5e-2, atol=5e-3)
+
+
+def test_full_precision_runs_float32_inside_and_restores():
+    net = MLP(OBS, 5)
+    set_precision([net], "bf16")
+    x = _obs()
+    with full_precision([net]):
+        assert net.compute_dtype is None
+        inside = net(x)
+    assert net.compute_dtype is torch.bfloat16
+    set_precision([net], "fp32")
+    torch.testing.assert_close(inside, net(x), rtol=0, atol=0)
+
+
+def test_unknown_precision_names_the_key():
+    with pytest.raises(ValueError, match=r"train\.precision.*fp16"):
+        set_precision([MLP(OBS, 5)], "fp16")
+    with pytest.raises(ValueError, match=r"train\.precision.*fp16"):
+        run_settings(compose_cfg("train.precision=fp16"))
+
+
+def _algo(precision, seed=3):
+    cfg = compose_cfg(
+        "env=dynamic", "map.pool_size=16", "train.num_envs=16", "algo.minibatch_size=64",
+        "train.frames_per_batch=256", f"train.precision={precision}",
+    )  # fmt: skip
+    torch.manual_seed(seed)
+    return cfg, build_algorithm(run_settings(cfg), OBS, action_spec(), torch.device("cpu"))
+
+
+def test_bf16_update_moves_the_weights_as_fp32_does():
+    cfg, fp32 = _algo("fp32")
+    _, bf16 = _algo("bf16")
+    assert bf16.actor_net.compute_dtype is torch.bfloat16 and fp32.actor_net.compute_dtype is None
+    start = [p.detach().clone() for p in fp32.params]
+    for a, b in zip(fp32.params, bf16.params, strict=True):
+        assert torch.equal(a, b)
+    env = make_env(cfg, num_envs=16)
+    collector = Collector(
+        env, fp32.policy, frames_per_batch=256, total_frames=256, auto_register_policy_transforms=False
+    )
+    batch = next(iter(collector))
+    for algo in (fp32, bf16):
+        torch.manual_seed(11)  # the same minibatches
+        algo.update(copy.deepcopy(batch))
+    for p0, a, b in zip(start, fp32.params, bf16.params, strict=True):
+        assert b.dtype == torch.float32
+        da, db = (a - p0).flatten(), (b - p0).flatten()
+        assert da.norm() > 0
+        # the same step direction and size, up to bfloat16 rounding
+        assert torch.nn.functional.cosine_similarity(da, db, dim=0) > 0.95
+        assert 0.8 < db.norm() / da.norm() < 1.25
+    assert any(not torch.equal(a, b) for a, b in zip(fp32.params, bf16.params, strict=True))
+    # the optimizer state is float32 too (a checkpoint of a bf16 run loads into a float32 run)
+    for state in bf16.optimizer.state.values():
+        assert state["exp_avg"].dtype == torch.float32
+
+
+def test_an_epoch_is_one_draw_of_the_buffers_sampler():
+    cfg, algo = _algo("fp32")
+    _, other = _algo("fp32")
+    env = make_env(cfg, num_envs=16)
+    batch = next(iter(Collector(env, algo.policy, frames_per_batch=256, total_frames=256)))
+    for a in (algo, other):
+        a.buffer.extend(batch.exclude("logits").reshape(-1))
+    torch.manual_seed(5)
+    sampled = [other.buffer.sample().clone() for _ in range(2)]  # what buffer.sample() gives, twice
+    torch.manual_seed(5)
+    drawn = algo._draw_epoch()
+    assert (drawn == sampled[0]).all()
+    again = algo._draw_epoch()
+    assert again is drawn  # the same tensors, refilled
+    assert (again == sampled[1]).all()  # with the sampler's next permutation
+    assert not (sampled[0]["observation"] == sampled[1]["observation"]).all()
