@@ -90,8 +90,11 @@ GEN_CASES = {  # name: (map, K moving obstacles = round(0.01 * H * W)), at the p
 }
 
 
-def measure_generation(case: str, backend: str, count: int) -> dict:
-    """CPU ms per world (one thread) of generating ``count`` worlds of ``case`` with ``backend``."""
+def measure_generation(case: str, backend: str, count: int, reps: int) -> dict:
+    """CPU ms per world (one thread) of generating ``count`` worlds of ``case`` with ``backend``: the
+    median of ``reps`` calls after one warm-up call of the same size (compilation, first-touch page
+    faults of the arrays; a pool generates worlds call after call, so the steady state is what the
+    env pays)."""
     import numpy as np
     import torch
 
@@ -105,19 +108,24 @@ def measure_generation(case: str, backend: str, count: int) -> dict:
         tile = load_movingai(ROOT / "data" / "movingai" / "random-64-64-20.map")
         kwargs = {"fixed_map": np.tile(tile, (4, 4))}
     gen = torch.Generator().manual_seed(0)
-    generate_worlds(4, k, gen, backend=backend, **kwargs)  # compile / warm up
-    t0, c0 = time.perf_counter(), time.process_time()
-    generate_worlds(count, k, gen, backend=backend, **kwargs)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"case": case, "backend": backend, "worlds": count, "cpu_ms_per_world": cpu / count * 1e3,
-            "wall_ms_per_world": wall / count * 1e3}  # fmt: skip
+    generate_worlds(count, k, gen, backend=backend, **kwargs)  # compile / warm up
+    walls, cpus = [], []
+    for _ in range(reps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        generate_worlds(count, k, gen, backend=backend, **kwargs)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    wall, cpu = float(np.median(walls)), float(np.median(cpus))
+    return {"case": case, "backend": backend, "worlds": count, "reps": reps,
+            "cpu_ms_per_world": cpu / count * 1e3, "wall_ms_per_world": wall / count * 1e3}  # fmt: skip
 
 
 def generation_table(args: argparse.Namespace) -> list[dict]:
     rows = []
     for case in GEN_CASES:
         count = 1024 if "50x50" in case else (256 if "100" in case else 16)
-        pair = {b: run_child(f"gen:{case}:{b}:{count}", args) for b in ("numba", "torch")}
+        reps = 1 if "256" in case else 5  # the torch planner takes ~40 s per call of 16 256x256 worlds
+        pair = {b: run_child(f"gen:{case}:{b}:{count}:{reps}", args) for b in ("numba", "torch")}
         pair["numba"]["speedup_vs_torch"] = (
             pair["torch"]["cpu_ms_per_world"] / pair["numba"]["cpu_ms_per_world"]
         )
@@ -164,8 +172,8 @@ def child(args: argparse.Namespace) -> None:
     if args.child == "pogema":
         res = measure_pogema(args.seconds)
     elif args.child.startswith("gen:"):
-        _, case, backend, count = args.child.split(":")
-        res = measure_generation(case, backend, int(count))
+        _, case, backend, count, reps = args.child.split(":")
+        res = measure_generation(case, backend, int(count), int(reps))
     else:
         res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads)
     print("RESULT " + json.dumps(res))

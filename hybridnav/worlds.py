@@ -25,9 +25,10 @@ from hybridnav.planning.grid_search import (
     astar_padded,
     bfs_distances_padded,
     descend,
-    mark_grid,
+    mark_blocked,
     pad_grid,
     padded_rows,
+    unpadded_index,
 )
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
@@ -218,7 +219,7 @@ def _generate_worlds_torch(
 
 # ---------------------------------------------------------------------------- compiled generator
 @njit(cache=True, nogil=True)
-def _goals_and_fields(blocked, u_goal, h, w, goal, dist, comp, lo, hi):
+def _goals_and_fields(blocked, u_goal, h, w, unpad, goal, dist, comp, lo, hi):
     """Worlds lo..hi: the goal (the ``int(u * free)``-th free cell), its distance field and the size
     of its connected component."""
     c = h * w
@@ -226,7 +227,6 @@ def _goals_and_fields(blocked, u_goal, h, w, goal, dist, comp, lo, hi):
     level = np.zeros(c + 2, np.int32)
     padded = np.empty((h + 2) * (w + 2), np.uint8)
     pdist = np.empty((h + 2) * (w + 2), np.uint8)
-    pd = np.empty((h + 2) * (w + 2), np.int32)
     free = np.empty(c + 1, np.int32)
     for i in range(lo, hi):
         n = 0
@@ -235,7 +235,7 @@ def _goals_and_fields(blocked, u_goal, h, w, goal, dist, comp, lo, hi):
             n += not blocked[i, j]
         goal[i] = free[min(int(u_goal[i] * n), n - 1)]
         pad_grid(blocked[i], h, w, padded)
-        comp[i] = bfs_distances_padded(padded, h, w, goal[i], dist[i], pdist, queue, level, pd)
+        comp[i] = bfs_distances_padded(padded, h, w, goal[i], dist[i], pdist, queue, level, unpad)
 
 
 @njit(cache=True, nogil=True)
@@ -264,7 +264,6 @@ def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, of
     and each obstacle's A* route, written at ``offset[i]`` of the flat ``routes``."""
     c = (h + 2) * (w + 2)
     k = ob_start.shape[1]
-    padded = np.empty(c, np.uint8)
     mark = np.empty(c, np.int32)
     g = np.zeros(c, np.int32)
     parent = np.zeros(c, np.int32)
@@ -275,8 +274,7 @@ def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, of
             path[i, j] = path[i, n - 1]
         pos = offset[i]
         if k:
-            pad_grid(blocked[i], h, w, padded)
-            mark_grid(padded, mark)
+            mark_blocked(blocked[i], h, w, mark)
         for o in range(k):
             route_len[i, o] = astar_padded(
                 mark, rowof, h, w, ob_start[i, o], ob_goal[i, o], o, g, parent, stack, routes[pos:]
@@ -382,6 +380,7 @@ def generate_worlds(
     ddtype = np.int16 if dist_dtype(height, width) == torch.int16 else np.int32
 
     blocked = goal = dist = None
+    unpad = unpadded_index(height, width)
     todo = np.arange(count)
     for _attempt in range(MAX_ATTEMPTS):
         n = todo.size
@@ -392,7 +391,7 @@ def generate_worlds(
         if not maps.size or (n and bool(maps.all(1).any())):
             raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
         g, d, sizes = np.zeros(n, np.int64), np.empty((n, n_cells), ddtype), np.zeros(n, np.int64)
-        _split(_goals_and_fields, n, workers, maps, _uniform(generator, n), height, width, g, d, sizes)
+        _split(_goals_and_fields, n, workers, maps, _uniform(generator, n), height, width, unpad, g, d, sizes)
         if blocked is None:  # the first round draws every world: its arrays are the result
             blocked, goal, dist = maps, g, d
         else:  # redraws of the worlds whose goal's component was too small
@@ -412,7 +411,7 @@ def generate_worlds(
     bound = (dist[rows[:, None], ob_start].astype(np.int64) + dist[rows[:, None], ob_goal] + 1).sum(1)
     offset = np.zeros(count, dtype=np.int64)
     np.cumsum(bound[:-1], out=offset[1:])
-    flat = np.empty(int(bound.sum()) + 1, dtype=np.int64)
+    flat = np.empty(int(bound.sum()) + 1, dtype=np.int32)  # scratch: half the bytes of int64 to touch
     path = np.empty((count, int(path_len.max()) + 1), dtype=np.int64)
     route_len = np.zeros((count, k), dtype=np.int64)
     args = (

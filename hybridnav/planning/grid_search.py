@@ -5,7 +5,8 @@ order up, down, left, right. Every function here is a plain loop compiled with `
 several Python threads can run them at once on different worlds (world generation splits its worlds
 over threads that way; see :func:`hybridnav.worlds.generate_worlds`).
 
-* :func:`bfs_distances_flat`: BFS distance field from one cell (-1 where not reachable).
+* :func:`bfs_distances_flat`: BFS distance field from one cell (-1 where not reachable);
+  :func:`bfs_distances_padded` is the same search on a padded grid with caller-owned scratch.
 * :func:`descend`: the shortest path from a cell to the field's source, stepping to the first neighbour
   one move closer: the same path the batched bit-packed planner reads off its waves
   (:mod:`hybridnav.planning.batched`).
@@ -50,12 +51,12 @@ def _visit(seen, queue, n, tail):
 
 
 @njit(cache=True, nogil=True)
-def bfs_distances_padded(padded, h, w, source, dist, pdist, queue, level, pd):
+def bfs_distances_padded(padded, h, w, source, dist, pdist, queue, level, unpad):
     """Fill ``dist`` (H * W,) with 4-connected moves from ``source`` (-1 where blocked or cut off).
 
-    ``padded`` is the grid as :func:`pad_grid` writes it; scratch: ``pdist`` ((H + 2) * (W + 2),) uint8,
-    ``queue`` (H * W + 4,) int32, ``level`` (H * W + 2,) int32, ``pd`` ((H + 2) * (W + 2),) int32.
-    Returns the size of the source's connected component.
+    ``padded`` is the grid as :func:`pad_grid` writes it; ``unpad`` is :func:`unpadded_index` of the
+    grid's shape. Scratch: ``pdist`` ((H + 2) * (W + 2),) uint8, ``queue`` (H * W + 4,) int32,
+    ``level`` (H * W + 2,) int32. Returns the size of the source's connected component.
 
     The search runs a wave (all cells at one distance) at a time, branch-free: every neighbour is
     appended to the queue and the tail only advances past the ones not seen yet.
@@ -79,16 +80,20 @@ def bfs_distances_padded(padded, h, w, source, dist, pdist, queue, level, pd):
         head = end
         d += 1
     level[d] = tail
-    # distances in padded coordinates (no division per cell), then the interior copied out
-    pd[:] = -1
+    # the queue holds interior cells only: their distances go straight to the unpadded field
+    dist[:] = -1
     for k in range(d):
         for j in range(level[k], level[k + 1]):
-            pd[queue[j]] = k
-    for r in range(h):
-        base = (r + 1) * wp + 1
-        for c in range(w):
-            dist[r * w + c] = pd[base + c]
+            dist[unpad[queue[j]]] = k
     return tail
+
+
+def unpadded_index(h: int, w: int) -> np.ndarray:
+    """((H + 2) * (W + 2),) int32: the unpadded flat cell of every interior cell of a padded grid
+    (-1 on the border)."""
+    idx = np.full((h + 2, w + 2), -1, np.int32)
+    idx[1:-1, 1:-1] = np.arange(h * w, dtype=np.int32).reshape(h, w)
+    return idx.reshape(-1)
 
 
 @njit(cache=True, nogil=True)
@@ -98,10 +103,13 @@ def bfs_distances_flat(blocked, h, w, source, dist, queue):
     padded = np.empty((h + 2) * (w + 2), np.uint8)
     pad_grid(blocked, h, w, padded)
     pdist = np.empty((h + 2) * (w + 2), np.uint8)
-    pd = np.empty((h + 2) * (w + 2), np.int32)
+    unpad = np.full((h + 2) * (w + 2), -1, np.int32)
+    for r in range(h):
+        for c in range(w):
+            unpad[(r + 1) * (w + 2) + c + 1] = r * w + c
     level = np.zeros(h * w + 2, np.int32)
     big = np.empty(h * w + 4, np.int32)
-    n = bfs_distances_padded(padded, h, w, source, dist, pdist, big, level, pd)
+    n = bfs_distances_padded(padded, h, w, source, dist, pdist, big, level, unpad)
     queue[:] = big[: h * w]
     return n
 
@@ -141,6 +149,20 @@ def mark_grid(padded, mark):
     free cells -1. Searches ``sid`` = 0, 1, ... then share ``mark`` with no clearing in between."""
     for j in range(padded.shape[0]):
         mark[j] = OPEN_LIMIT if padded[j] else -1
+
+
+@njit(cache=True, nogil=True)
+def mark_blocked(blocked, h, w, mark):
+    """:func:`mark_grid` of :func:`pad_grid`'s padding of ``blocked`` (H * W,), in one pass."""
+    wp = w + 2
+    mark[:wp] = OPEN_LIMIT
+    mark[(h + 1) * wp :] = OPEN_LIMIT
+    for r in range(h):
+        base = (r + 1) * wp
+        mark[base] = OPEN_LIMIT
+        mark[base + wp - 1] = OPEN_LIMIT
+        for c in range(w):
+            mark[base + 1 + c] = OPEN_LIMIT if blocked[r * w + c] else -1
 
 
 @njit(cache=True, nogil=True, inline="always")
