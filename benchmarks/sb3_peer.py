@@ -12,6 +12,7 @@ evaluation worlds through the project's episode runner (:func:`hybridnav.evaluat
     python benchmarks/sb3_peer.py --frames 100000          # a quick check
     python benchmarks/sb3_peer.py --algo ppo_paper         # RMSprop 3e-5, raw rewards, L2 critic loss
     python benchmarks/sb3_peer.py --frames 200000 env.dynamic_density=0.02
+    python benchmarks/sb3_peer.py --out results/speed/sb3_peer_bf16 train.precision=bf16  # ours in bf16
 
 Reported per learner: frames/s of the training loop (collection + update; ours from the trainer's
 per-batch timings, SB3's from rollout/train callbacks), of collection and of the update alone, and
@@ -378,7 +379,8 @@ def markdown(res: dict[str, Any]) -> str:
         "[95% CI] | collision | timeout |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for name, r in (("ours (TorchRL)", ours), ("SB3 2.1.0", sb3)):
+    precision = res.get("precision", "fp32")  # train.precision of ours; SB3 always runs float32
+    for name, r in ((f"ours (TorchRL, {precision})", ours), ("SB3 2.1.0 (fp32)", sb3)):
         e = r.get("eval") or {}
         ci = e.get("success_rate_ci95")
         ev = f"{e['success_rate']:.1%} [{ci[0]:.1%}, {ci[1]:.1%}]" if e else "-"
@@ -465,6 +467,7 @@ def main() -> None:
             "numpy": np.__version__,
         },
         "overrides": overrides,
+        "precision": s.train.precision,
         "frames_budget": args.frames,
         "frames_per_batch": s.train.frames_per_batch,
         "eval_episodes": args.eval_episodes,

@@ -4,6 +4,7 @@ update's achieved GFLOP/s against a plain matmul of the same shapes on the same 
 
     python benchmarks/train_throughput.py                     # paper defaults, torch's thread count
     python benchmarks/train_throughput.py --threads 1         # one intra-op thread
+    python benchmarks/train_throughput.py train.precision=bf16  # the large products in bfloat16
     python benchmarks/train_throughput.py --batches 20 train.num_envs=128 algo.minibatch_size=2048
 
 Extra ``key=value`` arguments are Hydra overrides of ``conf/config.yaml``. This is a benchmark, not a
@@ -46,9 +47,9 @@ def linear_flops(batch: int, dims: list[int], input_grad: bool) -> tuple[int, in
     return fwd, bwd
 
 
-def matmul_gflops(m: int, k: int, n: int, seconds: float = 1.0) -> float:
-    """Achieved GFLOP/s of ``(m, k) @ (k, n)`` in float32, the update's dominant shape."""
-    a, b = torch.randn(m, k), torch.randn(k, n)
+def matmul_gflops(m: int, k: int, n: int, seconds: float = 1.0, dtype: torch.dtype = torch.float32) -> float:
+    """Achieved GFLOP/s of ``(m, k) @ (k, n)`` in ``dtype``, the update's dominant shape."""
+    a, b = torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype)
     for _ in range(3):
         a @ b
     reps, start = 0, time.perf_counter()
@@ -112,13 +113,15 @@ def main() -> None:
     per_update += 2 * cf * t.frames_per_batch // mb  # GAE: critic on observation and next observation
     achieved = per_update * args.batches / update / 1e9
     peak = matmul_gflops(mb, in_features, h)
+    peak_bf16 = matmul_gflops(mb, in_features, h, dtype=torch.bfloat16)
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads "
           f"{torch.get_num_threads()}, torch {torch.__version__}")  # fmt: skip
     print(
         f"config: env={s.world.env.name} guidance={s.world.guidance.name} map {s.world.map.height}x"
         f"{s.world.map.width} num_envs={t.num_envs} frames_per_batch={t.frames_per_batch} "
-        f"epochs={a.epochs} minibatch={mb} model={s.model.name}({in_features}->{h}->5)"
+        f"epochs={a.epochs} minibatch={mb} model={s.model.name}({in_features}->{h}->5) "
+        f"precision={t.precision}"
     )
     print(f"frames timed: {frames} ({args.batches} batches)")
     print(f"collection: {frames / collect:10,.0f} frames/s")
@@ -127,7 +130,11 @@ def main() -> None:
     if s.model.name == "mlp":  # the FLOP count above is the MLP's
         print(
             f"update GFLOP/s: {achieved:.1f} achieved vs {peak:.1f} for a plain ({mb}x{in_features}) @ "
-            f"({in_features}x{h}) matmul ({100 * achieved / peak:.0f}%)"
+            f"({in_features}x{h}) float32 matmul ({100 * achieved / peak:.0f}%)"
+        )
+        print(
+            f"                ({peak_bf16:.1f} for the same matmul in bfloat16: "
+            f"{100 * achieved / peak_bf16:.0f}%)"
         )
     print(f"5M frames at this rate: {5e6 / (frames / (collect + update)) / 60:.1f} min")
 
