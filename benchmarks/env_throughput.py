@@ -14,6 +14,7 @@ actions, reset when done) as the peer.
     python benchmarks/env_throughput.py                       # full table (a few minutes)
     python benchmarks/env_throughput.py --num-envs 1 1024     # quick
     python benchmarks/env_throughput.py --json results.json   # also write the raw figures
+    python benchmarks/env_throughput.py --device cuda --num-envs 1024 4096 16384 --skip-generation
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threads: int | None) -> dict:
+def measure_hybridnav(
+    num_envs: int, seconds: float, overrides: list[str], threads: int | None, device: str = "cpu"
+) -> dict:
     import torch
     from hydra import compose, initialize_config_dir
 
@@ -43,7 +46,7 @@ def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threa
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         cfg = compose("config", overrides=overrides)
     t0 = time.perf_counter()
-    env = make_env(cfg, num_envs=num_envs)
+    env = make_env(cfg, num_envs=num_envs, device=device)
     build_s = time.perf_counter() - t0
 
     gen = torch.Generator().manual_seed(0)
@@ -57,7 +60,7 @@ def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threa
         td = env.reset()
     reset_ms = (time.perf_counter() - t0) / resets * 1e3
 
-    actions = [torch.randint(0, 5, (num_envs,), generator=gen) for _ in range(64)]
+    actions = [torch.randint(0, 5, (num_envs,), generator=gen).to(device) for _ in range(64)]
     for i in range(20):  # warm-up
         td["action"] = actions[i % 64]
         _, td = env.step_and_maybe_reset(td)
@@ -72,6 +75,8 @@ def measure_hybridnav(num_envs: int, seconds: float, overrides: list[str], threa
     dt = time.perf_counter() - t0
     return {
         "num_envs": num_envs,
+        "device": str(device),
+        "device_name": torch.cuda.get_device_name(device) if str(device).startswith("cuda") else "cpu",
         "frames_per_s": steps * num_envs / dt,
         "ms_per_step": dt / steps * 1e3,
         "episodes_per_s": episodes / dt,
@@ -175,12 +180,12 @@ def child(args: argparse.Namespace) -> None:
         _, case, backend, count, reps = args.child.split(":")
         res = measure_generation(case, backend, int(count), int(reps))
     else:
-        res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads)
+        res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads, args.device)
     print("RESULT " + json.dumps(res))
 
 
 def run_child(what: str, args: argparse.Namespace) -> dict:
-    cmd = [sys.executable, __file__, "--child", what, "--seconds", str(args.seconds)]
+    cmd = [sys.executable, __file__, "--child", what, "--seconds", str(args.seconds), "--device", args.device]
     if args.threads:
         cmd += ["--threads", str(args.threads)]
     for o in args.override:
@@ -201,13 +206,15 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=None, help="write the raw results here")
     p.add_argument("--fixed-pool", action="store_true", help="also step a fixed pool (no world generation)")
     p.add_argument("--generation", action="store_true", help="only the world-generation table")
+    p.add_argument("--skip-generation", action="store_true", help="no world-generation table")
+    p.add_argument("--device", default="cpu", help="device of the env: cpu, cuda, cuda:N (default cpu)")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
         child(args)
         return
 
-    gen_rows = generation_table(args)
+    gen_rows = [] if args.skip_generation and not args.generation else generation_table(args)
     if args.generation:
         if args.json:
             args.json.write_text(json.dumps({"generation": gen_rows}, indent=2))
@@ -234,7 +241,11 @@ def main() -> None:
 
     py = f"{platform.python_implementation()} {platform.python_version()}"
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {py}"
-    print(f"\nMachine: {machine}; overrides: {args.override or 'paper defaults'}\n")
+    where = rows[0]["device_name"] if rows else "cpu"
+    print(
+        f"\nMachine: {machine}; env on {args.device} ({where}); "
+        f"overrides: {args.override or 'paper defaults'}\n"
+    )
     cols = [
         "env",
         "pool",
@@ -262,6 +273,8 @@ def main() -> None:
     if args.json:
         out = {"machine": machine, "generation": gen_rows, "pogema": peer, "hybridnav": rows}
         args.json.write_text(json.dumps(out, indent=2))
+    if not gen_rows:
+        return
     print("\n| worlds | numba (ms/world, 1 thread) | batched torch (ms/world, 1 thread) | speed-up |")
     print("|---|---:|---:|---:|")
     for a, b in zip(gen_rows[::2], gen_rows[1::2], strict=True):

@@ -47,15 +47,29 @@ def linear_flops(batch: int, dims: list[int], input_grad: bool) -> tuple[int, in
     return fwd, bwd
 
 
-def matmul_gflops(m: int, k: int, n: int, seconds: float = 1.0, dtype: torch.dtype = torch.float32) -> float:
-    """Achieved GFLOP/s of ``(m, k) @ (k, n)`` in ``dtype``, the update's dominant shape."""
-    a, b = torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype)
+def matmul_gflops(
+    m: int,
+    k: int,
+    n: int,
+    seconds: float = 1.0,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | None = None,
+) -> float:
+    """Achieved GFLOP/s of ``(m, k) @ (k, n)`` in ``dtype`` on ``device``, the update's dominant shape."""
+    a, b = torch.randn(m, k, dtype=dtype, device=device), torch.randn(k, n, dtype=dtype, device=device)
     for _ in range(3):
         a @ b
+    cuda = a.device.type == "cuda"
+    if cuda:
+        torch.cuda.synchronize(a.device)
     reps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         a @ b
         reps += 1
+        if cuda and reps % 50 == 0:
+            torch.cuda.synchronize(a.device)
+    if cuda:
+        torch.cuda.synchronize(a.device)
     return 2 * m * k * n * reps / (time.perf_counter() - start) / 1e9
 
 
@@ -73,8 +87,9 @@ def main() -> None:
     t, a = s.train, s.algo
     torch.manual_seed(s.seed)
     shape = obs_shape(s.world)
-    algo = build_algorithm(s, shape, action_spec(), torch.device("cpu"))
-    env = GridNavEnv(s.world, num_envs=t.num_envs)
+    device = torch.device(t.device)  # train.device=cuda: env, policy and update on the GPU
+    algo = build_algorithm(s, shape, action_spec(device), device)
+    env = GridNavEnv(s.world, num_envs=t.num_envs, device=device)
     collector = Collector(
         env,
         algo.policy,
@@ -87,12 +102,18 @@ def main() -> None:
     tracker = EpisodeTracker()
     it = iter(collector)
 
+    def sync() -> None:
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
     def one_batch() -> tuple[float, float]:
         start = time.perf_counter()
         batch = next(it)
+        sync()
         mid = time.perf_counter()
         tracker.update(batch)
         algo.update(batch)
+        sync()
         return mid - start, time.perf_counter() - mid
 
     one_batch()  # warm-up: allocations, lazy storage
@@ -112,11 +133,13 @@ def main() -> None:
     per_update = a.epochs * (t.frames_per_batch // mb) * (af + ab + cf + cb)
     per_update += 2 * cf * t.frames_per_batch // mb  # GAE: critic on observation and next observation
     achieved = per_update * args.batches / update / 1e9
-    peak = matmul_gflops(mb, in_features, h)
-    peak_bf16 = matmul_gflops(mb, in_features, h, dtype=torch.bfloat16)
+    peak = matmul_gflops(mb, in_features, h, device=device)
+    peak_bf16 = matmul_gflops(mb, in_features, h, dtype=torch.bfloat16, device=device)
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads "
           f"{torch.get_num_threads()}, torch {torch.__version__}")  # fmt: skip
+    if device.type == "cuda":
+        print(f"device: {torch.cuda.get_device_name(device)}")
     print(
         f"config: env={s.world.env.name} guidance={s.world.guidance.name} map {s.world.map.height}x"
         f"{s.world.map.width} num_envs={t.num_envs} frames_per_batch={t.frames_per_batch} "

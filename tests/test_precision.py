@@ -13,10 +13,12 @@ from hybridnav.models import action_spec
 from hybridnav.models.cnn import CNN
 from hybridnav.models.mlp import MLP, fused_first_layers
 from hybridnav.models.precision import full_precision, set_precision
+from hybridnav.training import load_policy, train
 from hybridnav.training.algorithms import build_algorithm
+from hybridnav.training.checkpoint import load_checkpoint
 from hybridnav.training.config import run_settings
 
-from conftest import compose_cfg
+from conftest import TINY_RUN, compose_cfg
 
 OBS = (6, 15, 15)
 
@@ -147,3 +149,49 @@ def test_an_epoch_is_one_draw_of_the_buffers_sampler():
     assert again is drawn  # the same tensors, refilled
     assert (again == sampled[1]).all()  # with the sampler's next permutation
     assert not (sampled[0]["observation"] == sampled[1]["observation"]).all()
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["algo=ppo", "algo.minibatch_size=128"],
+        ["algo=ppo", "algo.minibatch_size=128", "model=cnn"],
+        ["algo=dqn", "algo.batch_size=32", "algo.learning_starts=128", "algo.updates_per_batch=2"],
+    ],
+    ids=["ppo-mlp", "ppo-cnn", "dqn-mlp"],
+)
+def test_a_bf16_run_trains_and_writes_a_float32_checkpoint(tmp_path, extra):
+    cfg = compose_cfg(
+        *TINY_RUN, "train.total_frames=512", "train.eval_every=256", "train.eval_episodes=2",
+        "train.eval_image=false", "train.precision=bf16", *extra,
+    )  # fmt: skip
+    result = train(cfg, tmp_path)
+    assert result.frames == 512
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert ckpt["config"]["train"]["precision"] == "bf16"
+    assert all(v.dtype == torch.float32 for v in ckpt["model"].values() if v.is_floating_point())
+    # the checkpoint plays in eval.py's float32 policy
+    policy, _ = load_policy(tmp_path / "checkpoints" / "last.pt")
+    env = make_env(compose_cfg("map.height=12", "map.width=12", "map.pool_size=8"), num_envs=4)
+    td = policy(env.reset())
+    assert td["action"].shape == (4,)
+
+
+def test_a_float32_run_resumes_in_bf16(tmp_path):
+    base = [
+        *TINY_RUN,
+        "algo.minibatch_size=128",
+        "train.eval_every=0",
+        "train.eval_episodes=2",
+        "train.eval_image=false",
+    ]
+    train(compose_cfg(*base, "train.total_frames=256"), tmp_path / "a")
+    last = tmp_path / "a" / "checkpoints" / "last.pt"
+    result = train(
+        compose_cfg(*base, "train.total_frames=512", "train.precision=bf16", f"train.resume={last}"),
+        tmp_path / "b",
+    )
+    assert result.frames == 512
+    assert (
+        load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")["config"]["train"]["precision"] == "bf16"
+    )
