@@ -137,9 +137,7 @@ class TrainSettings:
     collector: str = "single"  #: ``single`` (TorchRL ``Collector``) or ``multi`` (``MultiSyncCollector``)
     num_workers: int = 2  #: processes for ``collector=multi``
     num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)
-    precision: str = (
-        "fp32"  #: ``fp32`` or ``bf16`` (first-layer products under autocast; see models.precision)
-    )
+    precision: str = "fp32"  #: ``fp32`` or ``bf16`` (large products under autocast: models.precision)
     eval_every: int = 500_000  #: frames between greedy evaluations (0: only at the end)
     eval_episodes: int = 256  #: episodes (one per fixed eval world) per evaluation
     eval_seed_offset: int = 10_000  #: eval worlds use ``seed + eval_seed_offset``, disjoint from training

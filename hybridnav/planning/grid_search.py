@@ -88,12 +88,15 @@ def bfs_distances_padded(padded, h, w, source, dist, pdist, queue, level, unpad)
     return tail
 
 
-def unpadded_index(h: int, w: int) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def unpadded_index(h, w):
     """((H + 2) * (W + 2),) int32: the unpadded flat cell of every interior cell of a padded grid
     (-1 on the border)."""
-    idx = np.full((h + 2, w + 2), -1, np.int32)
-    idx[1:-1, 1:-1] = np.arange(h * w, dtype=np.int32).reshape(h, w)
-    return idx.reshape(-1)
+    idx = np.full((h + 2) * (w + 2), -1, np.int32)
+    for r in range(h):
+        for c in range(w):
+            idx[(r + 1) * (w + 2) + c + 1] = r * w + c
+    return idx
 
 
 @njit(cache=True, nogil=True)
@@ -103,10 +106,7 @@ def bfs_distances_flat(blocked, h, w, source, dist, queue):
     padded = np.empty((h + 2) * (w + 2), np.uint8)
     pad_grid(blocked, h, w, padded)
     pdist = np.empty((h + 2) * (w + 2), np.uint8)
-    unpad = np.full((h + 2) * (w + 2), -1, np.int32)
-    for r in range(h):
-        for c in range(w):
-            unpad[(r + 1) * (w + 2) + c + 1] = r * w + c
+    unpad = unpadded_index(h, w)
     level = np.zeros(h * w + 2, np.int32)
     big = np.empty(h * w + 4, np.int32)
     n = bfs_distances_padded(padded, h, w, source, dist, pdist, big, level, unpad)
