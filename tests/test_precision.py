@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import logging
 
 import pytest
 import torch
@@ -160,13 +161,15 @@ def test_an_epoch_is_one_draw_of_the_buffers_sampler():
     ],
     ids=["ppo-mlp", "ppo-cnn", "dqn-mlp"],
 )
-def test_a_bf16_run_trains_and_writes_a_float32_checkpoint(tmp_path, extra):
+def test_a_bf16_run_trains_and_writes_a_float32_checkpoint(tmp_path, extra, caplog):
+    caplog.set_level(logging.INFO, logger="hybridnav.train")
     cfg = compose_cfg(
         *TINY_RUN, "train.total_frames=512", "train.eval_every=256", "train.eval_episodes=2",
         "train.eval_image=false", "train.precision=bf16", *extra,
     )  # fmt: skip
     result = train(cfg, tmp_path)
     assert result.frames == 512
+    assert any(" on cpu in bf16, " in r.getMessage() for r in caplog.records)  # the run says how it trains
     ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
     assert ckpt["config"]["train"]["precision"] == "bf16"
     assert all(v.dtype == torch.float32 for v in ckpt["model"].values() if v.is_floating_point())

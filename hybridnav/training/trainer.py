@@ -283,8 +283,9 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     try:
         with StopRequest() as stop:
             log.info(
-                "training %s for %d frames (%d batches of %d) on %s, run dir %s",
-                settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, run_dir,
+                "training %s for %d frames (%d batches of %d) on %s in %s, run dir %s",
+                settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, t.precision,
+                run_dir,
             )  # fmt: skip
             if warm_start:
                 evaluate()  # the warm-started policy, at frame 0
