@@ -144,16 +144,10 @@ OPEN_LIMIT = 2**31 - 1  # the mark of a blocked cell: above every search's marks
 
 
 @njit(cache=True, nogil=True)
-def mark_grid(padded, mark):
-    """Initialise the A* marks of a grid: blocked cells (``padded`` != 0) get :data:`OPEN_LIMIT`,
-    free cells -1. Searches ``sid`` = 0, 1, ... then share ``mark`` with no clearing in between."""
-    for j in range(padded.shape[0]):
-        mark[j] = OPEN_LIMIT if padded[j] else -1
-
-
-@njit(cache=True, nogil=True)
 def mark_blocked(blocked, h, w, mark):
-    """:func:`mark_grid` of :func:`pad_grid`'s padding of ``blocked`` (H * W,), in one pass."""
+    """Initialise the A* marks ((H + 2) * (W + 2),) of the grid ``blocked`` (H * W,), padded as
+    :func:`pad_grid` pads it: blocked cells and the border get :data:`OPEN_LIMIT`, free cells -1.
+    Searches ``sid`` = 0, 1, ... then share ``mark`` with no clearing in between."""
     wp = w + 2
     mark[:wp] = OPEN_LIMIT
     mark[(h + 1) * wp :] = OPEN_LIMIT
@@ -188,7 +182,7 @@ def astar_padded(mark, rowof, h, w, source, target, sid, g, parent, stack, out):
     (unpadded cells, source first).
 
     ``mark`` ((H + 2) * (W + 2),) int32 holds the grid and the search state at once (see
-    :func:`mark_grid`): ``2 * sid`` opened, ``2 * sid + 1`` expanded in this search, anything
+    :func:`mark_blocked`): ``2 * sid`` opened, ``2 * sid + 1`` expanded in this search, anything
     larger blocked, anything smaller untouched. ``sid`` must grow from one search to the next on the
     same ``mark``. ``rowof`` ((H + 2) * (W + 2),) int32 is each padded cell's row (no division per
     expansion). Scratch: ``g``, ``parent`` ((H + 2) * (W + 2),) int32; ``stack`` int32 of length
@@ -258,10 +252,8 @@ def astar_path(
     flat = grid.reshape(-1)
     c = h * w
     cp = (h + 2) * (w + 2)
-    padded = np.empty(cp, np.uint8)
-    pad_grid(flat, h, w, padded)
     mark = np.empty(cp, np.int32)
-    mark_grid(padded, mark)
+    mark_blocked(flat, h, w, mark)
     g, parent = np.zeros(cp, np.int32), np.zeros(cp, np.int32)
     stack = np.empty(8 * cp, np.int32)
     out = np.empty(c, np.int64)
