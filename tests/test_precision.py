@@ -29,15 +29,27 @@ def _obs(n=64, seed=0):
     return torch.randint(0, 3, (n, *OBS), generator=g).float() * torch.rand(n, *OBS, generator=g)
 
 
-def test_bf16_mlp_rounds_the_first_layers_inputs_and_weights_and_returns_float32():
+@pytest.mark.parametrize("net_cls", [MLP, CNN], ids=["mlp", "cnn"])
+def test_bf16_net_outputs_float32_close_to_fp32_with_float32_grads(net_cls):
     torch.manual_seed(0)
-    net = MLP(OBS, 5)
+    net = net_cls(OBS, 5)
     x = _obs()
     plain = net(x)
     set_precision([net], "bf16")
     assert net.compute_dtype is torch.bfloat16
     mixed = net(x)
     assert mixed.dtype == torch.float32
+    assert not torch.allclose(mixed, plain, rtol=0, atol=1e-6)  # bf16 really ran: it rounds
+    torch.testing.assert_close(mixed, plain, rtol=5e-2, atol=5e-3)  # and stays close to float32
+    mixed.sum().backward()
+    assert all(p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters())
+
+
+def test_bf16_mlp_rounds_the_first_layers_inputs_and_weights():
+    torch.manual_seed(0)
+    net = MLP(OBS, 5)
+    set_precision([net], "bf16")
+    x = _obs()
     # the same product with inputs and weights rounded to bfloat16 (float32 accumulation, bf16 result)
     flat = x.reshape(len(x), -1)
     h = (
@@ -46,11 +58,7 @@ def test_bf16_mlp_rounds_the_first_layers_inputs_and_weights_and_returns_float32
         .float()
     )
     reference = net.out(torch.relu(h))
-    torch.testing.assert_close(mixed, reference, rtol=2e-2, atol=2e-3)
-    assert not torch.allclose(mixed, plain, rtol=0, atol=1e-6)  # bf16 really ran: it rounds
-    torch.testing.assert_close(mixed, plain, rtol=5e-2, atol=5e-3)  # and stays close to float32
-    mixed.sum().backward()
-    assert all(p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters())
+    torch.testing.assert_close(net(x), reference, rtol=2e-2, atol=2e-3)
 
 
 def test_bf16_fused_first_layers_equal_each_nets_bf16_layer():
@@ -64,18 +72,6 @@ def test_bf16_fused_first_layers_equal_each_nets_bf16_layer():
             net.hidden.weight.bfloat16() @ x.reshape(len(x), -1).bfloat16().T
         ).T.float() + net.hidden.bias
         torch.testing.assert_close(fused, alone, rtol=2e-2, atol=2e-3)
-
-
-def test_bf16_cnn_outputs_float32_and_close_to_fp32():
-    torch.manual_seed(2)
-    net = CNN(OBS, 5)
-    x = _obs()
-    plain = net(x)
-    set_precision([net], "bf16")
-    mixed = net(x)
-    assert mixed.dtype == torch.float32
-    assert not torch.allclose(mixed, plain, rtol=0, atol=1e-6)
-    torch.testing.assert_close(mixed, plain, rtol=5e-2, atol=5e-3)
 
 
 def test_full_precision_runs_float32_inside_and_restores():
