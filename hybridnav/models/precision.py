@@ -16,6 +16,8 @@ from contextlib import contextmanager
 import torch
 from torch import nn
 
+from hybridnav.config import check_choice
+
 #: ``train.precision`` -> the autocast dtype of the large products (None: plain float32).
 PRECISIONS: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16}
 
@@ -37,8 +39,7 @@ def _layers(nets: Iterable[nn.Module]) -> list[nn.Module]:
 
 def set_precision(nets: Iterable[nn.Module], precision: str) -> None:
     """Make every network of ``nets`` (and their submodules) compute its large products at ``precision``."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"config key 'train.precision' must be one of {list(PRECISIONS)}, got {precision!r}")
+    check_choice("train.precision", precision, PRECISIONS)
     for m in _layers(nets):
         m.compute_dtype = PRECISIONS[precision]
 

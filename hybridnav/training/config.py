@@ -88,7 +88,7 @@ def _check_train(t: TrainSettings) -> None:
     check_choice("train.collector", t.collector, COLLECTORS)
     check_choice("train.progress", t.progress, PROGRESS)
     check_device("train.device", t.device)
-    check_choice("train.precision", t.precision, tuple(PRECISIONS))
+    check_choice("train.precision", t.precision, PRECISIONS)
     envs = t.num_envs * (t.num_workers if t.collector == "multi" else 1)
     if t.frames_per_batch % envs:
         who = "train.num_envs * train.num_workers" if t.collector == "multi" else "train.num_envs"
