@@ -290,8 +290,11 @@ def _pad_routes(flat, offset, route_len, out, lo, hi):
         pos = offset[i]
         for o in range(k):
             n = route_len[i, o]
-            for j in range(r):
-                out[i, o, j] = flat[pos + min(j, n - 1)]
+            for j in range(n):  # two plain loops (the copy vectorises), not a min() per cell
+                out[i, o, j] = flat[pos + j]
+            last = flat[pos + n - 1]
+            for j in range(n, r):
+                out[i, o, j] = last
             pos += n
 
 
