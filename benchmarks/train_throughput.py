@@ -106,7 +106,7 @@ def main() -> None:
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
-    def one_batch() -> tuple[float, float]:
+    def one_batch() -> tuple[float, float, int]:
         start = time.perf_counter()
         batch = next(it)
         sync()
@@ -114,14 +114,20 @@ def main() -> None:
         tracker.update(batch)
         algo.update(batch)
         sync()
-        return mid - start, time.perf_counter() - mid
+        # rows the critic ran on before the minibatches (set_state_values): every observation, plus the
+        # next observations at episode ends and at the batch's last step
+        done = batch.get(("next", "done")).reshape(batch.shape)
+        critic_rows = batch.numel() + int(done[..., :-1].sum()) + done[..., -1].numel()
+        return mid - start, time.perf_counter() - mid, critic_rows
 
     one_batch()  # warm-up: allocations, lazy storage
     collect = update = 0.0
+    critic_rows = 0
     for _ in range(args.batches):
-        c, u = one_batch()
+        c, u, rows = one_batch()
         collect += c
         update += u
+        critic_rows += rows
     collector.shutdown()
     frames = args.batches * t.frames_per_batch
 
@@ -131,8 +137,9 @@ def main() -> None:
     af, ab = linear_flops(mb, [in_features, h, 5], input_grad=False)
     cf, cb = linear_flops(mb, [in_features, h, 1], input_grad=False)
     per_update = a.epochs * (t.frames_per_batch // mb) * (af + ab + cf + cb)
-    per_update += 2 * cf * t.frames_per_batch // mb  # GAE: critic on observation and next observation
-    achieved = per_update * args.batches / update / 1e9
+    # GAE's critic pass, on the rows it really ran on
+    gae = linear_flops(critic_rows, [in_features, h, 1], input_grad=False)[0]
+    achieved = (per_update * args.batches + gae) / update / 1e9
     peak = matmul_gflops(mb, in_features, h, device=device)
     peak_bf16 = matmul_gflops(mb, in_features, h, dtype=torch.bfloat16, device=device)
 

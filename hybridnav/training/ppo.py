@@ -45,6 +45,33 @@ def orthogonal_init(net: torch.nn.Module, last_gain: float) -> None:
             torch.nn.init.zeros_(layer.bias)
 
 
+def set_state_values(critic: torch.nn.Module, batch: TensorDictBase) -> None:
+    """Write ``"state_value"`` and ``("next", "state_value")`` (the critic on the observations and on the
+    next observations) into ``batch``, a collector's batch (..., T) with time last.
+
+    Within a trajectory the next observation of step t *is* the observation of step t + 1, so its value
+    is reused; the critic runs again only on the next observations that are not: where the step ended
+    an episode (done: the env was reset, step t + 1 is a new episode) and at the batch's last step. That
+    is one critic pass over the batch plus one over the episode ends, instead of two full passes, with
+    the same values. A batch without a time dimension (1-D) gets two plain passes.
+    """
+    obs, nxt = batch.get("observation"), batch.get(("next", "observation"))
+    value = critic(obs)
+    if batch.ndim < 2:
+        batch.set("state_value", value)
+        batch.set(("next", "state_value"), critic(nxt))
+        return
+    done = batch.get(("next", "done")).reshape(batch.shape)
+    fresh = done.clone()
+    fresh[..., -1] = True  # the step after the batch's last one is not in the batch
+    next_value = torch.empty_like(value)
+    next_value[..., :-1, :] = value[..., 1:, :]
+    where = fresh.nonzero(as_tuple=True)
+    next_value[where] = critic(nxt[where])
+    batch.set("state_value", value)
+    batch.set(("next", "state_value"), next_value)
+
+
 class PPO:
     """Clipped PPO on the paper's MLP actor and critic.
 
@@ -82,8 +109,8 @@ class PPO:
             orthogonal_init(self.critic_net, last_gain=1.0)
         self.policy = ppo_actor(self.actor_net, action_spec, action_mask)  # the collector's (sampling) policy
         self.critic = ppo_critic(self.critic_net)
-        # GAE reads "state_value" and ("next", "state_value"), which update() writes with two plain critic
-        # calls (no stacked copy of observations and next observations)
+        # GAE reads "state_value" and ("next", "state_value"), which update() writes (set_state_values:
+        # the critic on the observations, and on the next observations only at episode ends)
         self.advantage = GAE(gamma=s.gamma, lmbda=s.gae_lambda, value_network=None, average_gae=False)
         # MLPs: the loss runs both first layers as one matmul on each minibatch and its actor and critic
         # start from those hidden layers (same parameters, same maths, one (B, in) @ (in, 2 * hidden)).
@@ -102,6 +129,11 @@ class PPO:
             critic_coeff=s.critic_coef,
             loss_critic_type=s.critic_loss,
             normalize_advantage=s.normalize_advantage,
+            # the networks are called as they are (no functional copy of their parameters swapped in on
+            # every call: the same parameters and gradients, ~0.15 ms less per minibatch), and the
+            # critic's explained variance, which nothing logs, is not computed
+            functional=False,
+            log_explained_variance=False,
         )
         # One draw per epoch: a random permutation of the whole batch (one gather), cut into consecutive
         # minibatches (views): the same minibatches without replacement as one draw per minibatch, with
@@ -138,8 +170,7 @@ class PPO:
         if dtype is not None:  # so round the observations once here (the same values autocast would use)
             batch.set("observation", batch.get("observation").to(dtype))  # and gather half the bytes
         with torch.no_grad():
-            batch.set("state_value", self.critic_net(batch.get("observation")))
-            batch.set(("next", "state_value"), self.critic_net(batch.get(("next", "observation"))))
+            set_state_values(self.critic_net, batch)
             self.advantage(batch)
         self.buffer.empty()
         self.buffer.extend(batch.select(*LOSS_KEYS, strict=False).reshape(-1))
