@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import torch
 
-from hybridnav.maps import cell_to_rc, rc_to_cell
+from hybridnav.maps import cell_to_rc, load_movingai, rc_to_cell
 from hybridnav.worlds import Worlds, generate_worlds, make_world
+
+from conftest import MAPS
+
+# sha256 of the seeded worlds of test_the_seeded_world_stream_is_pinned; unchanged since the switch to
+# compiled searches (issue 9), through every later speed-up of them
+WORLD_STREAM_SHA256 = "ba3b674ae15f6d7ea3c45ea084071310ad607a15bb990c1a7454b3b6b2a2bf87"
 
 
 def test_cell_to_rc_and_back_for_ints_arrays_and_tensors():
@@ -47,3 +55,23 @@ def test_a_hand_built_world_is_a_pool_of_one():
     w = make_world(blocked, (0, 0), (2, 3), routes=[[(1, 1), (1, 2)]])
     assert len(w) == 1 and int(w.start) == 0 and int(w.goal) == rc_to_cell(2, 3, 4)
     assert w.routes[0, 0].tolist() == [5, 6] and int(w.path_len) == 5
+
+
+def test_the_seeded_world_stream_is_pinned():
+    # Every eval.json under results/ scores policies on seeded worlds (eval.seed=12345): a change to
+    # world generation that changes which worlds a seed gives (a different tie-break in a search, a
+    # different draw order) silently changes what those numbers mean. Speed-ups must keep this digest.
+    digest = hashlib.sha256()
+    cases = [
+        (dict(height=50, width=50, density=0.2), 25, 64, 7),  # the paper's random maps
+        (dict(fixed_map=load_movingai(MAPS / "random-64-64-20.map")), 41, 8, 3),  # a real layout
+    ]
+    for kwargs, obstacles, count, seed in cases:
+        worlds = generate_worlds(count, obstacles, torch.Generator().manual_seed(seed), **kwargs)
+        for name in ("blocked", "start", "goal", "path", "path_len", "routes", "route_len", "goal_dist"):
+            digest.update(getattr(worlds, name).contiguous().numpy().tobytes())
+    assert digest.hexdigest() == WORLD_STREAM_SHA256, (
+        "the seeded world stream changed: every eval.json under results/ was computed on the old one. "
+        "If the change is intended, re-run results/evaluate_all.sh, say so in the README and update "
+        "WORLD_STREAM_SHA256"
+    )
