@@ -29,6 +29,11 @@ command -v nvidia-smi > /dev/null && nvidia-smi -L > "$OUT/nvidia_smi.txt" 2>&1
 # shellcheck disable=SC2086
 step env $py benchmarks/env_throughput.py --device "$DEVICE" --num-envs $SIZES --seconds 5 --fixed-pool \
   --skip-generation --json "$OUT/env.json"
+# the next pool generated in a background thread while the GPU steps (map.prefetch_thread=true) against
+# the default, generated when needed on the CPU's threads
+# shellcheck disable=SC2086
+step env_prefetch $py benchmarks/env_throughput.py --device "$DEVICE" --num-envs $SIZES --seconds 5 \
+  --skip-generation --override map.prefetch_thread=true --json "$OUT/env_prefetch.json"
 for precision in fp32 bf16; do
   step "train_$precision" $py benchmarks/train_throughput.py --batches 4 "train.device=$DEVICE" \
     "train.precision=$precision" train.num_envs=1024 train.frames_per_batch=65536 algo.minibatch_size=8192

@@ -58,7 +58,15 @@ class MapSettings:
     path: str | None = None  #: MovingAI ``.map`` file (``map=movingai``)
     pool_size: int = 1024  #: worlds generated ahead of time, in one batch
     pool_reuse: int = 1  #: episodes per world before the pool is regenerated (1: a new world each)
-    prefetch: bool = True  #: generate the next pool in a background thread
+    #: draw the next pool's seed when this one arrives and prepare that pool ahead (else when needed)
+    prefetch: bool = True
+    #: with ``prefetch``: generate the next pool in a background thread while this one is played
+    #: (true), or on ``workers`` threads when it is needed (false: faster on a CPU-only machine, where
+    #: the thread competes with torch for the cores); the same worlds either way
+    prefetch_thread: bool = False
+    #: threads generating a pool; None: 1 in the background thread, else torch's intra-op thread count
+    #: (the generation then runs where torch would, on the same cores)
+    workers: int | None = None
 
 
 @dataclass(frozen=True)
@@ -536,6 +544,7 @@ def world_settings(cfg: Any) -> WorldSettings:
     check_choice("map.kind", m.kind, MAP_KINDS)
     check_at_least("map.pool_size", m.pool_size, 1)
     check_at_least("map.pool_reuse", m.pool_reuse, 1)
+    check_at_least("map.workers", m.workers, 1, allow_none=True)
     if m.kind == "random":
         check_at_least("map.height", m.height, 2)
         check_at_least("map.width", m.width, 2)

@@ -27,6 +27,7 @@ from conftest import compose_cfg
         ("map.height=1", r"map\.height.*1"),
         ("map.pool_size=0", r"map\.pool_size.*0"),
         ("map.pool_reuse=0", r"map\.pool_reuse.*0"),
+        ("map.workers=0", r"map\.workers.*0"),
         ("reward.r1=nan", r"reward\.r1"),
         ("map.kind=hexagonal", r"map\.kind.*hexagonal"),
         (

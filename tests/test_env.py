@@ -380,12 +380,21 @@ def test_outside_the_env_package_nothing_reads_env_internals():
 
 def test_a_prefetching_pool_is_reproducible_and_close_stops_its_thread():
     """Pools generated in the background thread come in the same seeded stream every time (the seed of a
-    prefetched pool is drawn when it is submitted, not when the thread gets to it)."""
+    prefetched pool is drawn when it is submitted, not when the thread gets to it), and it is the stream
+    of prefetched pools generated when needed, on one thread or several: map.prefetch_thread and
+    map.workers decide where a pool is generated, never which worlds it holds."""
     import threading
 
-    def worlds_seen(prefetch: bool) -> list[torch.Tensor]:
+    def worlds_seen(prefetch: bool, thread: bool, workers: int | None = None) -> list[torch.Tensor]:
         env = make_env(
-            compose_cfg("map.pool_size=4", "map.height=12", "map.width=12", f"map.prefetch={prefetch}"),
+            compose_cfg(
+                "map.pool_size=4",
+                "map.height=12",
+                "map.width=12",
+                f"map.prefetch={prefetch}",
+                f"map.prefetch_thread={thread}",
+                f"map.workers={'null' if workers is None else workers}",
+            ),  # fmt: skip
             num_envs=2,
         )
         seen = []
@@ -399,9 +408,19 @@ def test_a_prefetching_pool_is_reproducible_and_close_stops_its_thread():
         env.close()  # idempotent
         return seen, generations
 
-    (a, ga), (b, gb) = worlds_seen(True), worlds_seen(True)
-    assert ga >= 2 and ga == gb and all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+    def same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
+        return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+    (a, ga), (b, gb) = worlds_seen(True, True), worlds_seen(True, True)
+    assert ga >= 2 and ga == gb and same(a, b)
     assert not [t for t in threading.enumerate() if t.name.startswith("hybridnav-worlds")]
+    for workers in (None, 1, 3):  # generated when needed: the same stream
+        c, gc = worlds_seen(True, False, workers)
+        assert gc == ga and same(a, c), workers
+    assert same(a, worlds_seen(True, True, 2)[0])
+    # without prefetching a pool's seed is drawn when it is needed: another stream, on any thread count
+    d, e = worlds_seen(False, False, 1)[0], worlds_seen(False, False, 2)[0]
+    assert same(d, e) and not same(a, d)
 
 
 def test_a_given_pool_is_fixed_and_restarts_in_order():

@@ -25,18 +25,21 @@ class WorldPool:
     **Generated pools** (``worlds=None``): ``map.pool_size`` worlds at a time from
     :func:`~hybridnav.worlds.generate_worlds`, each pool with its own seed drawn from the env's
     generator ``rng``. Worlds are drawn from a queue, a seeded random permutation of the pool; each of
-    ``map.pool_reuse`` passes over the pool has a new permutation, then a fresh pool replaces it. With
-    ``map.prefetch`` the pool after the current one is generated in a background thread while the
-    current one is played (torch kernels release the GIL, so it runs on a spare core); its seed is
-    drawn when the thread starts, so the stream of worlds is the same with or without a spare core.
+    ``map.pool_reuse`` passes over the pool has a new permutation, then a fresh pool replaces it.
+    With ``map.prefetch`` the next pool's seed is drawn when the current pool arrives, and the pool is
+    generated either in a background thread while the current one is played (``map.prefetch_thread``)
+    or when it is needed, on ``map.workers`` threads (the compiled searches release the GIL): the same
+    worlds either way. Without ``map.prefetch`` a pool's seed is drawn when the pool is needed.
 
     **A fixed pool** (``worlds`` given: hand-built scenarios, tests, evaluation sets): those worlds,
     played in order and cycling, never replaced; ``rng`` is not drawn from.
 
-    Draws from ``rng``, in order: the first pool's seed (and the prefetched pool's seed), then the
-    queue's permutation; at each new pass a permutation; at each fresh pool its seed (and the next
-    prefetched one's), then a permutation. The env's own draws (the obstacles') interleave with these,
-    so the env and the pool share ``rng`` and a seed gives one stream of worlds and rollouts.
+    Draws from ``rng``, in order: the first pool's seed (and, with ``map.prefetch``, the second
+    pool's), then the queue's permutation; at each new pass a permutation; at each fresh pool its seed
+    (with ``map.prefetch``: the seed of the pool after it), then a permutation. So
+    ``map.prefetch_thread`` and ``map.workers`` never change the stream; ``map.prefetch`` does. The
+    env's own draws (the obstacles') interleave with these, so the env and the pool share ``rng`` and
+    a seed gives one stream of worlds and rollouts.
 
     Attributes (read them, do not assign):
         worlds: the pool's worlds (the current pool, then the in-flight worlds kept by :meth:`draw`).
@@ -70,6 +73,7 @@ class WorldPool:
         self._executor: ThreadPoolExecutor | None = None  # created on the first prefetch
         # the prefetched next pool and its encoding, being generated
         self._pending: Future[tuple[Worlds, PoolEncoding | None]] | None = None
+        self._next_seed: int | None = None  # the next pool's seed, drawn when the current pool arrives
         self._fresh: Worlds  # the current pool's own worlds
         self._kept: Worlds | None = None  # copies of the in-flight worlds of the pool before
         self._combined: Worlds | None = None  # _fresh then _kept, built when first read
@@ -96,6 +100,7 @@ class WorldPool:
             self._queue_pos = 0
             return
         self.cancel_prefetch()
+        self._next_seed = None
         self._install(*self._next_worlds(), None)
 
     @property
@@ -166,6 +171,14 @@ class WorldPool:
         return moved
 
     # ------------------------------------------------------------------ generation
+    def _workers(self) -> int:
+        """Threads generating a pool: ``map.workers``, or 1 in the background thread, else torch's
+        intra-op thread count (a synchronous generation takes the cores torch's step would use)."""
+        s = self._settings.map
+        if s.workers is not None:
+            return s.workers
+        return 1 if s.prefetch and s.prefetch_thread else max(1, torch.get_num_threads())
+
     def _generate(self, seed: int) -> tuple[Worlds, PoolEncoding | None]:
         s = self._settings
         gen = torch.Generator(device=self.device)
@@ -179,6 +192,7 @@ class WorldPool:
             density=s.map.static_density if self._fixed_map is None else 0.0,
             fixed_map=self._fixed_map,
             device=self.device,
+            workers=self._workers(),
         )
         return worlds, (self._encode(worlds) if self._encode is not None else None)
 
@@ -186,14 +200,22 @@ class WorldPool:
         return int(torch.randint(0, 2**62, (1,), generator=self._rng, device=self.device))
 
     def _next_worlds(self) -> tuple[Worlds, PoolEncoding | None]:
-        """The next pool: the prefetched one if any, else generated now; with ``map.prefetch`` the
-        generation of the one after it starts in the background."""
+        """The next pool: the one generated in the background if any, else generated now (from the
+        seed drawn for it when the pool before it arrived, with ``map.prefetch``). With
+        ``map.prefetch`` the seed of the pool after it is then drawn, and with
+        ``map.prefetch_thread`` that pool's generation starts in the background."""
         pending, self._pending = self._pending, None
-        fresh = pending.result() if pending is not None else self._generate(self._pool_seed())
-        if self._settings.map.prefetch:
+        if pending is not None:
+            fresh = pending.result()
+        else:
+            seed = self._next_seed if self._next_seed is not None else self._pool_seed()
+            fresh = self._generate(seed)
+        m = self._settings.map
+        self._next_seed = self._pool_seed() if m.prefetch else None
+        if m.prefetch and m.prefetch_thread:
             if self._executor is None:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
-            self._pending = self._executor.submit(self._generate, self._pool_seed())
+            self._pending = self._executor.submit(self._generate, self._next_seed)
         return fresh
 
     def cancel_prefetch(self) -> None:
