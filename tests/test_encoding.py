@@ -1,4 +1,4 @@
-"""The pool's encoding (built in the prefetch thread) stays in step with its worlds across pool switches."""
+"""The pool's encoding (built with the pool) stays in step with its worlds across pool switches."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""What the env's step reads from a pool of worlds, encoded once per pool (in the prefetch thread).
+"""What the env's step reads from a pool of worlds, encoded once per pool, where the pool is generated.
 
 :class:`PoolEncoding` holds, for P worlds, the padded grids the observation and the dynamics gather
 from, the obstacles' routes in the env's compact cell dtype, the per-world scalars a reset copies, and
@@ -64,9 +64,10 @@ def cat_encodings(a: PoolEncoding, b: PoolEncoding) -> PoolEncoding:
 def encode_worlds(worlds: Worlds, half: int, replan: bool) -> PoolEncoding:
     """Encode ``worlds`` for a field of view of ``2 * half + 1`` cells (padding ``half`` on every side).
 
-    Computed on the host (a compiled loop and numpy) and moved to the worlds' device: it runs in the
-    pool's prefetch thread, where torch's intra-op thread team would compete with the env's step on the
-    same cores (measured: a 35 % slower fixed-pool step on 2 cores), while these stay on that one thread.
+    Computed on the host (a compiled loop and numpy) and moved to the worlds' device, wherever the pool
+    is generated. In the pool's background thread (``map.prefetch_thread``) torch ops would bring
+    torch's intra-op thread team in to compete with the env's step on the same cores (measured: a 35 %
+    slower fixed-pool step on 2 cores), while these stay on that one thread.
     """
     dev = worlds.blocked.device
     blocked = worlds.blocked.cpu().numpy()

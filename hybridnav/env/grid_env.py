@@ -43,7 +43,8 @@ class GridNavEnv(EnvBase):
     ``round(env.dynamic_density * H * W)`` moving obstacles with their own start, goal and shortest
     route. Worlds are generated in bulk into a pool of ``map.pool_size``; a reset copies the next
     world of the pool. Each world serves ``map.pool_reuse`` episodes, then a fresh pool is generated
-    (with ``map.prefetch`` in a background thread while the previous one is played). Given ``worlds``
+    (when it is needed, on ``map.workers`` threads, or with ``map.prefetch_thread`` in a background
+    thread while the previous one is played; the same worlds either way). Given ``worlds``
     form a fixed pool instead, played in order and cycling. The pool is :attr:`pool`, a
     :class:`~hybridnav.env.pool.WorldPool` (read its ``size``, ``fixed`` and ``generation``).
 
@@ -221,7 +222,7 @@ class GridNavEnv(EnvBase):
 
     def close(self, *args: Any, **kwargs: Any) -> None:
         if self.pool is not None:
-            self.pool.close()  # stops the prefetch thread
+            self.pool.close()  # stops the background thread (map.prefetch_thread), if any
         super().close(*args, **kwargs)
 
     @property
@@ -236,8 +237,8 @@ class GridNavEnv(EnvBase):
         return self.pool.generation
 
     def _use_encoding(self) -> None:
-        """Point the step's flat arrays at the pool's encoding (:mod:`hybridnav.env.encoding`, built in the
-        prefetch thread with the pool): ``_grid_flat`` (P * Hp * Wp,) guidance index / BLOCKED per padded
+        """Point the step's flat arrays at the pool's encoding (:mod:`hybridnav.env.encoding`, built with the
+        pool, where the pool is generated): ``_grid_flat`` (P * Hp * Wp,) guidance index / BLOCKED per padded
         cell, ``_routes_flat`` (P * K * R,), and with ``guidance.replan`` ``_dist_flat`` (goal distances)
         and ``_succ_flat`` (int32 flat padded index of each cell's descent successor)."""
         enc = self.pool.encoding
