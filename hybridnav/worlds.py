@@ -298,18 +298,38 @@ def _pad_routes(flat, offset, route_len, out, lo, hi):
             pos += n
 
 
-def _split(kernel, n: int, workers: int, *args) -> None:
-    """Run ``kernel(*args, lo, hi)`` over ``n`` worlds in ``workers`` threads (the kernels drop the GIL)."""
-    if workers <= 1 or n < 2 * workers:
-        kernel(*args, 0, n)
-        return
-    bounds = np.linspace(0, n, workers + 1).astype(np.int64)
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hybridnav-gen") as pool:
+MIN_WORLDS_PER_THREAD = 32  # below this a thread's start and hand-over cost more than its share
+
+
+class _Threads:
+    """The threads one :func:`generate_worlds` call splits its kernels' worlds over (the kernels drop the
+    GIL): one executor for all its kernels, none when a call has too few worlds to share out."""
+
+    def __init__(self, workers: int, count: int):
+        self.workers = max(1, min(workers, count // MIN_WORLDS_PER_THREAD))
+        self._pool = (
+            ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="hybridnav-gen")
+            if self.workers > 1
+            else None
+        )
+
+    def split(self, kernel, n: int, *args) -> None:
+        """Run ``kernel(*args, lo, hi)`` over worlds ``0..n`` in equal slices, one per thread."""
+        workers = min(self.workers, max(1, n // MIN_WORLDS_PER_THREAD))
+        if self._pool is None or workers == 1:
+            kernel(*args, 0, n)
+            return
+        bounds = np.linspace(0, n, workers + 1).astype(np.int64)
         jobs = [
-            pool.submit(kernel, *args, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+            self._pool.submit(kernel, *args, int(a), int(b))
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
         ]
         for job in jobs:
             job.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 def _uniform(generator: torch.Generator, *shape: int) -> np.ndarray:
@@ -382,59 +402,65 @@ def generate_worlds(
     need = 2 + 2 * k  # goal, start, obstacle starts and goals, all distinct
     ddtype = np.int16 if dist_dtype(height, width) == torch.int16 else np.int32
 
-    blocked = goal = dist = None
-    unpad = unpadded_index(height, width)
-    todo = np.arange(count)
-    for _attempt in range(MAX_ATTEMPTS):
-        n = todo.size
-        if fixed_map is not None:
-            maps = np.broadcast_to(fixed.reshape(1, -1), (n, n_cells)).copy()
+    threads = _Threads(workers, count)  # one executor for every kernel of this call
+    try:
+        blocked = goal = dist = None
+        unpad = unpadded_index(height, width)
+        todo = np.arange(count)
+        for _attempt in range(MAX_ATTEMPTS):
+            n = todo.size
+            if fixed_map is not None:
+                maps = np.broadcast_to(fixed.reshape(1, -1), (n, n_cells)).copy()
+            else:
+                maps = random_maps(n, height, width, density, generator).reshape(n, n_cells)
+            if not maps.size or (n and bool(maps.all(1).any())):
+                raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
+            g, d, sizes = np.zeros(n, np.int64), np.empty((n, n_cells), ddtype), np.zeros(n, np.int64)
+            threads.split(
+                _goals_and_fields, n, maps, _uniform(generator, n), height, width, unpad, g, d, sizes
+            )
+            if blocked is None:  # the first round draws every world: its arrays are the result
+                blocked, goal, dist = maps, g, d
+            else:  # redraws of the worlds whose goal's component was too small
+                blocked[todo], goal[todo], dist[todo] = maps, g, d
+            todo = todo[sizes < need]
+            if todo.size == 0:
+                break
         else:
-            maps = random_maps(n, height, width, density, generator).reshape(n, n_cells)
-        if not maps.size or (n and bool(maps.all(1).any())):
-            raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
-        g, d, sizes = np.zeros(n, np.int64), np.empty((n, n_cells), ddtype), np.zeros(n, np.int64)
-        _split(_goals_and_fields, n, workers, maps, _uniform(generator, n), height, width, unpad, g, d, sizes)
-        if blocked is None:  # the first round draws every world: its arrays are the result
-            blocked, goal, dist = maps, g, d
-        else:  # redraws of the worlds whose goal's component was too small
-            blocked[todo], goal[todo], dist[todo] = maps, g, d
-        todo = todo[sizes < need]
-        if todo.size == 0:
-            break
-    else:
-        raise _too_small(k, need, height, width, density)
+            raise _too_small(k, need, height, width, density)
 
-    cells = np.empty((count, need - 1), dtype=np.int64)
-    _split(_place, count, workers, dist, goal, _uniform(generator, count, need - 1), cells)
-    start, ob_start, ob_goal = cells[:, 0], cells[:, 1 : 1 + k], cells[:, 1 + k :]
-    rows = np.arange(count)
-    path_len = dist[rows, start].astype(np.int64)
-    # Routes are at most as long as the detour through the robot's goal: a bound known before searching.
-    bound = (dist[rows[:, None], ob_start].astype(np.int64) + dist[rows[:, None], ob_goal] + 1).sum(1)
-    offset = np.zeros(count, dtype=np.int64)
-    np.cumsum(bound[:-1], out=offset[1:])
-    flat = np.empty(int(bound.sum()) + 1, dtype=np.int32)  # scratch: half the bytes of int64 to touch
-    path = np.empty((count, int(path_len.max()) + 1), dtype=np.int64)
-    route_len = np.zeros((count, k), dtype=np.int64)
-    args = (
-        blocked,
-        dist,
-        height,
-        width,
-        padded_rows(height, width),
-        start,
-        ob_start,
-        ob_goal,
-        path,
-        flat,
-        offset,
-        route_len,
-    )
-    _split(_plan, count, workers, *args)
-    routes = np.empty((count, k, int(route_len.max()) if k else 2), dtype=np.int64)
-    if k:
-        _split(_pad_routes, count, workers, flat, offset, route_len, routes)
+        cells = np.empty((count, need - 1), dtype=np.int64)
+        threads.split(_place, count, dist, goal, _uniform(generator, count, need - 1), cells)
+        start, ob_start, ob_goal = cells[:, 0], cells[:, 1 : 1 + k], cells[:, 1 + k :]
+        rows = np.arange(count)
+        path_len = dist[rows, start].astype(np.int64)
+        # Routes are at most as long as the detour through the robot's goal: a bound known before searching.
+        bound = (dist[rows[:, None], ob_start].astype(np.int64) + dist[rows[:, None], ob_goal] + 1).sum(1)
+        offset = np.zeros(count, dtype=np.int64)
+        np.cumsum(bound[:-1], out=offset[1:])
+        flat = np.empty(int(bound.sum()) + 1, dtype=np.int32)  # scratch: half the bytes of int64 to touch
+        path = np.empty((count, int(path_len.max()) + 1), dtype=np.int64)
+        route_len = np.zeros((count, k), dtype=np.int64)
+        args = (
+            blocked,
+            dist,
+            height,
+            width,
+            padded_rows(height, width),
+            start,
+            ob_start,
+            ob_goal,
+            path,
+            flat,
+            offset,
+            route_len,
+        )
+        threads.split(_plan, count, *args)
+        routes = np.empty((count, k, int(route_len.max()) if k else 2), dtype=np.int64)
+        if k:
+            threads.split(_pad_routes, count, flat, offset, route_len, routes)
+    finally:
+        threads.close()
 
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(x).to(device)

@@ -11,7 +11,7 @@ from hybridnav.maps.random import num_blocked, random_maps, random_maps_torch
 from hybridnav.planning import astar, bfs_distances
 from hybridnav.planning.batched import shortest_paths
 from hybridnav.planning.grid_search import astar_path, bfs_distances_flat, descend
-from hybridnav.worlds import generate_worlds
+from hybridnav.worlds import _Threads, generate_worlds
 
 
 def _maps(count, h, w, density, seed):
@@ -140,13 +140,15 @@ def test_both_backends_generate_valid_worlds(backend):
 def test_numba_worlds_on_a_fixed_map_and_with_threads_are_the_same_stream():
     grid = np.zeros((24, 24), bool)
     grid[5:19, 12] = True  # a wall
-    one = generate_worlds(40, 5, torch.Generator().manual_seed(9), fixed_map=grid)
-    two = generate_worlds(40, 5, torch.Generator().manual_seed(9), fixed_map=grid, workers=2)
+    one = generate_worlds(160, 5, torch.Generator().manual_seed(9), fixed_map=grid)
+    assert _Threads(3, 160).workers == 3  # 160 worlds are enough to split over three threads
+    three = generate_worlds(160, 5, torch.Generator().manual_seed(9), fixed_map=grid, workers=3)
     for name in ("blocked", "start", "goal", "path", "routes", "route_len", "goal_dist"):
-        assert torch.equal(getattr(one, name), getattr(two, name)), name
+        assert torch.equal(getattr(one, name), getattr(three, name)), name
     assert (one.blocked == torch.from_numpy(grid)).all()
     _check_worlds(one, 5)
-    other = generate_worlds(40, 5, torch.Generator().manual_seed(10), fixed_map=grid)
+    assert _Threads(3, 40).workers == 1  # too few worlds to share out: one thread
+    other = generate_worlds(160, 5, torch.Generator().manual_seed(10), fixed_map=grid)
     assert not torch.equal(one.start, other.start)
 
 
