@@ -27,18 +27,25 @@ _DC = (0, 0, -1, 1)
 
 
 @njit(cache=True, nogil=True)
+def _pad(blocked, h, w, out, on, off):
+    """Write ``blocked`` (H * W,) into ``out`` ((H + 2) * (W + 2),) as ``on`` (blocked) / ``off`` (free),
+    with a border of ``on``."""
+    wp = w + 2
+    out[:wp] = on
+    out[(h + 1) * wp :] = on
+    for r in range(h):
+        base = (r + 1) * wp
+        out[base] = on
+        out[base + wp - 1] = on
+        for c in range(w):
+            out[base + 1 + c] = on if blocked[r * w + c] else off
+
+
+@njit(cache=True, nogil=True)
 def pad_grid(blocked, h, w, out):
     """Write ``blocked`` (H * W,) into ``out`` ((H + 2) * (W + 2),) uint8 with a blocked border (1),
     so that neighbours are ``c -/+ (W + 2)`` and ``c -/+ 1`` with no bounds checks."""
-    wp = w + 2
-    out[:wp] = 1
-    out[(h + 1) * wp :] = 1
-    for r in range(h):
-        base = (r + 1) * wp
-        out[base] = 1
-        out[base + wp - 1] = 1
-        for c in range(w):
-            out[base + 1 + c] = blocked[r * w + c]
+    _pad(blocked, h, w, out, 1, 0)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -149,15 +156,7 @@ def mark_blocked(blocked, h, w, mark):
     """Initialise the A* marks ((H + 2) * (W + 2),) of the grid ``blocked`` (H * W,), padded as
     :func:`pad_grid` pads it: blocked cells and the border get :data:`OPEN_LIMIT`, free cells -1.
     Searches ``sid`` = 0, 1, ... then share ``mark`` with no clearing in between."""
-    wp = w + 2
-    mark[:wp] = OPEN_LIMIT
-    mark[(h + 1) * wp :] = OPEN_LIMIT
-    for r in range(h):
-        base = (r + 1) * wp
-        mark[base] = OPEN_LIMIT
-        mark[base + wp - 1] = OPEN_LIMIT
-        for c in range(w):
-            mark[base + 1 + c] = OPEN_LIMIT if blocked[r * w + c] else -1
+    _pad(blocked, h, w, mark, OPEN_LIMIT, -1)
 
 
 @njit(cache=True, nogil=True, inline="always")
