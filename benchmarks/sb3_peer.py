@@ -47,7 +47,6 @@ import torchrl
 from omegaconf import OmegaConf
 from stable_baselines3 import PPO as SB3PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -57,6 +56,7 @@ from hybridnav.config import WorldSettings
 from hybridnav.env import GridNavEnv
 from hybridnav.evaluation import LearnedPolicy, load_learned_policy, run_episodes, summarize
 from hybridnav.gym import GridNavVectorEnv
+from hybridnav.sb3 import SB3VecEnv
 from hybridnav.training import train
 from hybridnav.training.config import PPOSettings, RunSettings, run_settings
 
@@ -67,71 +67,6 @@ log = logging.getLogger("sb3_peer")
 
 
 # ---------------------------------------------------------------------------------------------- SB3 side
-class SB3VecEnv(VecEnv):
-    """SB3's ``VecEnv`` API over :class:`~hybridnav.gym.GridNavVectorEnv` (one batched step per call).
-
-    Converts gymnasium 0.28's batched auto-reset infos into SB3's list of per-env dicts
-    (``terminal_observation``, ``TimeLimit.truncated``, ``episode`` with the raw return and length,
-    ``success``), only for the envs that ended. Rewards handed to SB3 are multiplied by
-    ``reward_scale`` (our ``algo.reward_scale``: rewards scaled for the loss only); the ``episode``
-    returns stay raw.
-    """
-
-    def __init__(self, venv: GridNavVectorEnv, reward_scale: float = 1.0) -> None:
-        self.venv = venv
-        self.reward_scale = float(reward_scale)
-        n = venv.num_envs
-        self._ret = np.zeros(n, dtype=np.float64)
-        self._len = np.zeros(n, dtype=np.int64)
-        self._actions: np.ndarray | None = None
-        self.successes: list[float] = []  # 1.0 / 0.0 per finished training episode, in order
-        super().__init__(n, venv.single_observation_space, venv.single_action_space)
-
-    def reset(self) -> np.ndarray:
-        seed = self._seeds[0]  # PPO(seed=s) calls seed(s): one seed for the whole batch
-        obs, _ = self.venv.reset(seed=seed)
-        self._reset_seeds()
-        self._ret[:] = 0.0
-        self._len[:] = 0
-        return obs
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
-
-    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
-        self._ret += reward
-        self._len += 1
-        dones = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for i in np.flatnonzero(dones):  # SB3 wants one dict per env; only ended envs carry data
-            success = bool(info["final_info"][i]["success"])
-            infos[i] = {
-                "terminal_observation": info["final_observation"][i],
-                "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
-                "episode": {"r": float(self._ret[i]), "l": int(self._len[i]), "success": success},
-            }
-            self.successes.append(float(success))
-        self._ret[dones] = 0.0
-        self._len[dones] = 0
-        return obs, (reward * self.reward_scale).astype(np.float32), dones, infos
-
-    def close(self) -> None:
-        self.venv.close()
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        raise NotImplementedError("SB3VecEnv: one batched env, no per-env attributes")
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        raise NotImplementedError("SB3VecEnv: one batched env, no per-env methods")
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False] * len(self._get_indices(indices))
-
-
 class LoopTimer(BaseCallback):
     """Collection and update seconds of SB3's loop, and a progress line every ``log_every`` frames."""
 
@@ -159,7 +94,7 @@ class LoopTimer(BaseCallback):
             self._next_line += self.log_every * math.ceil(
                 (self.num_timesteps - self._next_line + 1) / self.log_every
             )
-            recent = self.venv.successes[-100:]
+            recent = self.venv.recent_successes
             succ = f"{np.mean(recent):.1%}" if recent else "-"
             fps = self.num_timesteps / max(self.collect + self.update, 1e-9)
             log.info(
@@ -282,10 +217,10 @@ def train_sb3(s: RunSettings, frames: int, log_every: int, out: Path) -> tuple[d
     wall = time.perf_counter() - tick
     model.save(out / "sb3_ppo.zip")
     done = int(model.num_timesteps)
-    recent = venv.successes[-100:]
+    recent = venv.recent_successes
     stats = _speed(done, wall, timer.collect, timer.update)
     stats["train_success_recent"] = float(np.mean(recent)) if recent else None
-    stats["train_episodes"] = len(venv.successes)
+    stats["train_episodes"] = venv.episodes
     venv.close()
     return stats, model
 

@@ -32,12 +32,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium import spaces
-from gymnasium.vector import VectorEnv
 from tensordict import TensorDict, TensorDictBase
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+    from gymnasium.vector import VectorEnv
+except ImportError as err:  # the extra is not installed
+    raise ImportError(
+        f'hybridnav.gym needs gymnasium ({err}): install the extra, pip install "hybridnav[gym]"'
+    ) from err
 
 from hybridnav import config
 from hybridnav.config import WorldSettings
