@@ -12,7 +12,8 @@ defaults:
   - policy: astar
   - _self_
 
-# Trained model for policy=ppo / policy=dqn (a file written by train.py).
+# Trained model for policy=ppo / policy=dqn: a file written by train.py, or the name of a shipped model
+# (hybrid is models/hybrid.pt; an unknown name lists the available ones).
 checkpoint: null
 
 eval:

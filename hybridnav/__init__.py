@@ -3,6 +3,7 @@
 from hybridnav.compose import compose
 from hybridnav.maps import load_movingai
 from hybridnav.planning import astar
+from hybridnav.resources import pretrained_names
 
 __version__ = "0.1.0"
 
@@ -14,4 +15,22 @@ def make_env(*args, **kwargs):
     return _make_env(*args, **kwargs)
 
 
-__all__ = ["astar", "compose", "load_movingai", "make_env", "__version__"]
+def load_pretrained(name: str, device: str = "cpu"):
+    """A shipped model by name, e.g. ``"hybrid"``: (greedy policy, its training config).
+
+    See :func:`hybridnav.training.load_pretrained`; :func:`hybridnav.pretrained_names` lists the names.
+    """
+    from hybridnav.training.checkpoint import load_pretrained as _load_pretrained
+
+    return _load_pretrained(name, device)
+
+
+__all__ = [
+    "astar",
+    "compose",
+    "load_movingai",
+    "load_pretrained",
+    "make_env",
+    "pretrained_names",
+    "__version__",
+]

@@ -344,7 +344,7 @@ class EvalConfig(_WorldNodes):
     """Root of ``conf/eval.yaml`` (``eval.py``), ConfigStore ``schema/eval``."""
 
     policy: PolicySettings = field(default_factory=PolicySettings)
-    checkpoint: str | None = None  #: trained model for policy=ppo / dqn
+    checkpoint: str | None = None  #: trained model for policy=ppo / dqn: a file, or a shipped model's name
     eval: EvalSettings = field(default_factory=EvalSettings)
     seed: int = 0
 

@@ -1,5 +1,5 @@
-"""The models in models/ load safely, run in eval.py's path from a fresh clone, and the paper-faithful
-ones say so in their stored config."""
+"""The models in models/ load safely, by file or by name, run in eval.py's path from a fresh clone, and the
+paper-faithful ones say so in their stored config."""
 
 from __future__ import annotations
 
@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
 
+import hybridnav
 from hybridnav.evaluation import evaluate
 from hybridnav.training import load_policy
 
@@ -55,3 +57,37 @@ def test_shipped_model_runs_in_eval(name, tmp_path):
     result = evaluate(cfg, tmp_path, overrides=overrides, echo=False)
     assert result["episodes"] == 4 and Path(tmp_path / "eval.json").is_file()
     assert result["config"]["env"]["action_mask"] == config["env"]["action_mask"]  # the stored env is used
+
+
+def test_pretrained_names_are_the_shipped_files():
+    assert hybridnav.pretrained_names() == [Path(name).stem for name in ALL]
+
+
+def test_load_pretrained_by_name_is_the_files_policy():
+    policy, config = hybridnav.load_pretrained("hybrid")
+    ref, ref_config = load_policy(MODELS / "hybrid.pt")
+    assert config == ref_config
+    obs = torch.rand(8, *torch.load(MODELS / "hybrid.pt", weights_only=True)["obs_shape"])
+    mask = torch.rand(8, 5) < 0.7
+    mask[:, 4] = True  # idle is always allowed
+    td = TensorDict({"observation": obs, "action_mask": mask}, batch_size=[8])
+    torch.testing.assert_close(policy(td.clone())["action"], ref(td.clone())["action"])
+
+
+def test_unknown_pretrained_name_lists_the_available_ones():
+    with pytest.raises(ValueError, match="unknown pretrained model 'hybird'; available: .*hybrid, "):
+        hybridnav.load_pretrained("hybird")
+
+
+def test_eval_takes_a_shipped_model_by_name(tmp_path):
+    overrides = ["policy=ppo", "checkpoint=hybrid_shielded", "eval.episodes=2", "eval.num_envs=2"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("eval", overrides=[*overrides, "eval.progress=false", "eval.pool_size=2"])
+    result = evaluate(cfg, tmp_path, overrides=overrides, echo=False)
+    assert Path(result["checkpoint"]) == MODELS / "hybrid_shielded.pt"
+    assert result["config"]["env"]["action_mask"] == "shield"  # the named model's stored env is used
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("eval", overrides=["policy=ppo", "checkpoint=hybird"])
+    with pytest.raises(ValueError, match="'checkpoint': unknown pretrained model 'hybird'; available"):
+        evaluate(cfg, tmp_path / "bad", echo=False)
+    assert not (tmp_path / "bad").exists()

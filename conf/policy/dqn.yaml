@@ -1,2 +1,2 @@
-# Greedy actions of a DQN checkpoint (needs checkpoint=PATH).
+# Greedy actions of a DQN checkpoint (needs checkpoint=PATH or checkpoint=NAME of a shipped model).
 name: dqn

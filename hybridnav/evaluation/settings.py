@@ -24,6 +24,7 @@ from hybridnav.config import (
     typed,
 )
 from hybridnav.evaluation.policies import LEARNED, POLICIES
+from hybridnav.resources import is_pretrained_name, pretrained_path
 
 ENV_GROUPS = ("map", "env", "guidance", "reward", "fov")
 ACTIONS = ("greedy", "sample")  #: choices of ``eval.actions``
@@ -34,6 +35,9 @@ __all__ = ["EvalSettings", "PolicySettings", "eval_settings", "merge_env_config"
 
 def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
     """Validate ``eval``, ``policy`` and ``checkpoint`` of the composed config.
+
+    ``checkpoint`` is a file path, or the name of a shipped model (a value without a folder or a
+    suffix, e.g. ``hybrid``: :func:`hybridnav.resources.pretrained_path`), returned as its file's path.
 
     Returns:
         (eval settings, policy settings, checkpoint path or None).
@@ -69,19 +73,24 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
         )
     checkpoint = cfg.get("checkpoint") if cfg is not None else None
     if checkpoint is not None and not isinstance(checkpoint, str):
-        fail("checkpoint", "a file path", checkpoint)
+        fail("checkpoint", "a file path or a pretrained model's name", checkpoint)
     if checkpoint in ("", "???"):
         checkpoint = None
     if pol.name in LEARNED and checkpoint is None:
         raise ValueError(
-            f"policy={pol.name} needs a trained model: pass checkpoint=PATH "
-            f"(config key 'checkpoint' is unset)"
+            f"policy={pol.name} needs a trained model: pass checkpoint=PATH or the name of a shipped "
+            f"model, e.g. checkpoint=hybrid (config key 'checkpoint' is unset)"
         )
     if pol.name not in LEARNED and checkpoint is not None:
         raise ValueError(
             f"config key 'checkpoint' is set ({checkpoint!r}) but policy={pol.name} does not use one; "
             f"use policy=ppo or policy=dqn"
         )
+    if checkpoint is not None and is_pretrained_name(checkpoint):
+        try:
+            checkpoint = str(pretrained_path(checkpoint))
+        except ValueError as err:
+            raise ValueError(f"config key 'checkpoint': {err} (or give a file path)") from err
     return ev, pol, checkpoint
 
 

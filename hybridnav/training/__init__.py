@@ -2,7 +2,7 @@
 
 from typing import TYPE_CHECKING, Any
 
-from hybridnav.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
+from hybridnav.training.checkpoint import load_checkpoint, load_policy, load_pretrained, save_checkpoint
 from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.optim import DivergedError
 
@@ -26,6 +26,7 @@ __all__ = [
     "TrainResult",
     "load_checkpoint",
     "load_policy",
+    "load_pretrained",
     "run_settings",
     "save_checkpoint",
     "train",

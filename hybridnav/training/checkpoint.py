@@ -26,6 +26,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
+from hybridnav.resources import pretrained_path
 from hybridnav.training.algorithms import ALGORITHMS
 
 FORMAT_VERSION = 1
@@ -118,3 +119,16 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[T
     net = network_from_checkpoint(payload, path).to(device).eval()
     masked = uses_action_mask(payload["config"].get("env") or {})
     return greedy_policy(net, masked), payload["config"]
+
+
+def load_pretrained(name: str, device: torch.device | str = "cpu") -> tuple[TensorDictModule, dict]:
+    """A shipped model by name (``"hybrid"``: ``models/hybrid.pt``), as :func:`load_policy` returns it.
+
+    The file is read with ``weights_only=True``; :func:`hybridnav.resources.pretrained_names` lists
+    the names. The policy is greedy, in eval mode, on ``device``; the dict is the config it was
+    trained with (its env groups build the env it expects: ``hybridnav.config.world_settings``).
+
+    Raises:
+        ValueError: ``name`` is not a shipped model (the message lists the available ones).
+    """
+    return load_policy(pretrained_path(name), device)
