@@ -35,7 +35,7 @@ train:
   checkpoint_every: 500000  # frames between checkpoints/last.pt writes (0: end only)
   log_every: 100000  # frames between console lines when no progress bar is shown
   progress: auto  # auto (bar on a TTY, log lines otherwise), bar, lines
-  resume: null  # path of a checkpoint to continue from
+  resume: null  # checkpoint path to continue from, or auto: this run dir's checkpoints/last.pt if any
   imitation: null  # expert for a warm start before PPO: null (PPO from scratch), reactive, fov_replan
 
 # Imitation warm start (used when train.imitation names an expert; hybridnav/training/imitation.py;

@@ -153,7 +153,9 @@ class TrainSettings:
     checkpoint_every: int = 500_000  #: frames between ``checkpoints/last.pt`` writes (0: only at the end)
     log_every: int = 100_000  #: frames between console log lines when no progress bar is shown
     progress: str = "auto"  #: ``auto`` (bar on a TTY, else log lines), ``bar`` or ``lines``
-    resume: str | None = None  #: checkpoint to continue from (same experiment config required)
+    #: checkpoint to continue from (same experiment config required), or auto: this run directory's own
+    #: checkpoints/last.pt when it exists (continued in place), else a fresh start
+    resume: str | None = None
     imitation: str | None = None  #: expert for an imitation warm start before PPO (None: from scratch)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -499,6 +500,42 @@ class GridNavEnv(EnvBase):
         self.pool.restart()  # a reseeded pool starts from scratch
         self._use_encoding()
         self._alloc_state()
+
+    # ------------------------------------------------------------------ run state (checkpoints)
+    #: the per-env tensors of the episodes in flight (the route offsets follow from ``world_id``)
+    _RUN_TENSORS = (
+        "world_id", "pos", "goal", "path_len", "progress", "best_dist", "steps", "route_len", "frames",
+    )  # fmt: skip
+
+    def run_state(self) -> dict:
+        """Everything the next steps and resets depend on, as CPU tensors and plain containers (a
+        checkpoint entry, loadable with ``torch.load(weights_only=True)``): every env's episode in
+        flight (robot, goal, guidance progress, step counter, moving obstacles, frame stack), the
+        generator's state and the world pool's (:meth:`WorldPool.run_state`). Copies: later steps never
+        change them."""
+        state = {name: getattr(self, name).cpu().clone() for name in self._RUN_TENSORS}
+        obstacles = self.obstacles
+        state["obstacles"] = {f.name: getattr(obstacles, f.name).cpu().clone() for f in fields(obstacles)}
+        state["rng"] = self.rng.get_state()
+        state["pool"] = self.pool.run_state()
+        return state
+
+    def load_run_state(self, state: dict) -> None:
+        """Continue from :meth:`run_state` of an env with the same settings and ``num_envs``: its
+        episodes go on exactly as they would have. Raises ``ValueError`` when that env differs."""
+        stored, here = list(state["frames"].shape), list(self.frames.shape)
+        if stored != here:
+            raise ValueError(
+                f"the stored env state has {stored[0]} envs with frame stacks {stored[1:]}, this env "
+                f"{here[0]} with {here[1:]}"
+            )
+        self.pool.load_run_state(state["pool"])
+        self._use_encoding()
+        for name in self._RUN_TENSORS:
+            setattr(self, name, state[name].to(self.device))
+        self.obstacles = ObstacleState(**{k: v.to(self.device) for k, v in state["obstacles"].items()})
+        self.route_base = self._route_offsets(self.world_id)
+        self.rng.set_state(state["rng"])
 
     # ------------------------------------------------------------------ the state, read-only
     def state(self) -> EnvState:

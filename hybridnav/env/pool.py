@@ -8,6 +8,7 @@ worlds are drawn; the env owns what it derives from the worlds (its padded grids
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
@@ -74,6 +75,7 @@ class WorldPool:
         # the prefetched next pool and its encoding, being generated
         self._pending: Future[tuple[Worlds, PoolEncoding | None]] | None = None
         self._next_seed: int | None = None  # the next pool's seed, drawn when the current pool arrives
+        self._seed: int | None = None  # the current pool's seed (a generated pool)
         self._fresh: Worlds  # the current pool's own worlds
         self._kept: Worlds | None = None  # copies of the in-flight worlds of the pool before
         self._combined: Worlds | None = None  # _fresh then _kept, built when first read
@@ -205,11 +207,10 @@ class WorldPool:
         ``map.prefetch`` the seed of the pool after it is then drawn, and with
         ``map.prefetch_thread`` that pool's generation starts in the background."""
         pending, self._pending = self._pending, None
-        if pending is not None:
-            fresh = pending.result()
-        else:
-            seed = self._next_seed if self._next_seed is not None else self._pool_seed()
-            fresh = self._generate(seed)
+        # a prefetched pool was generated from _next_seed, drawn when the pool before it arrived
+        seed = self._next_seed if self._next_seed is not None else self._pool_seed()
+        fresh = pending.result() if pending is not None else self._generate(seed)
+        self._seed = seed
         m = self._settings.map
         self._next_seed = self._pool_seed() if m.prefetch else None
         if m.prefetch and m.prefetch_thread:
@@ -217,6 +218,60 @@ class WorldPool:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
             self._pending = self._executor.submit(self._generate, self._next_seed)
         return fresh
+
+    # ------------------------------------------------------------------ run state
+    def run_state(self) -> dict:
+        """What the next draws depend on, as tensors, numbers and plain containers (a checkpoint entry,
+        loadable with ``torch.load(weights_only=True)``): the queue and its position, the passes left,
+        the seeds of the current and the next pool, and the in-flight worlds kept from earlier pools.
+        The current pool itself is not stored: :meth:`load_run_state` generates it again from its seed
+        and checks it against a digest. The shared generator ``rng`` is its owner's to store."""
+        return {
+            "fixed": self.fixed,
+            "generation": self.generation,
+            "size": self.size,
+            "seed": self._seed,
+            "next_seed": self._next_seed,
+            "queue": self._queue.cpu().clone(),
+            "queue_pos": self._queue_pos,
+            "passes_left": self._passes_left,
+            "kept": None if self._kept is None else _worlds_to_dict(self._kept),
+            "digest": _digest(self._fresh),
+        }
+
+    def load_run_state(self, state: dict) -> None:
+        """Continue from :meth:`run_state` (of a pool with the same settings and, for a fixed pool, the
+        same worlds). Raises ``ValueError`` when the pool it describes cannot be rebuilt exactly."""
+        if bool(state["fixed"]) != self.fixed:
+            kind = "a fixed pool of given worlds" if state["fixed"] else "generated pools"
+            raise ValueError(f"the stored world pool is {kind}, this one is not")
+        self.cancel_prefetch()
+        if not self.fixed:
+            self._fresh, encoding = self._generate(int(state["seed"]))
+            if self._fresh.start.numel() != int(state["size"]) or _digest(self._fresh) != state["digest"]:
+                raise ValueError(
+                    f"the world pool of seed {state['seed']} generates other worlds than the stored ones "
+                    "(the map generator changed)"
+                )
+            self._seed = int(state["seed"])
+            kept = state["kept"]
+            self._kept = None if kept is None else _worlds_from_dict(kept, self.device)
+            if self._kept is not None and self._encode is not None:
+                encoding = cat_encodings(encoding, self._encode(self._kept))
+            self.encoding, self._combined = encoding, None
+            self._next_seed = None if state["next_seed"] is None else int(state["next_seed"])
+            m = self._settings.map
+            if m.prefetch and m.prefetch_thread and self._next_seed is not None:
+                if self._executor is None:
+                    self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hybridnav-worlds")
+                self._pending = self._executor.submit(self._generate, self._next_seed)
+        elif _digest(self._fresh) != state["digest"] or self.size != int(state["size"]):
+            raise ValueError("the stored fixed world pool holds other worlds than the given ones")
+        self.size = int(state["size"])
+        self.generation = int(state["generation"])
+        self._queue = state["queue"].to(self.device)
+        self._queue_pos = int(state["queue_pos"])
+        self._passes_left = int(state["passes_left"])
 
     def cancel_prefetch(self) -> None:
         """Drop the prefetched pool (a generation already running is let finish, then dropped)."""
@@ -230,3 +285,27 @@ class WorldPool:
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
+
+
+def _worlds_to_dict(worlds: Worlds) -> dict:
+    """``worlds`` as plain CPU tensors, the int64 ones (cells, lengths: every value is < H * W) stored as
+    int32 and named in ``"narrowed"``."""
+    tensors = worlds.to_dict()
+    narrowed = [name for name, value in tensors.items() if value.dtype == torch.int64]
+    fields = {k: (v.to(torch.int32) if k in narrowed else v).cpu().clone() for k, v in tensors.items()}
+    return {"fields": fields, "narrowed": narrowed}
+
+
+def _worlds_from_dict(stored: dict, device: torch.device) -> Worlds:
+    """The inverse of :func:`_worlds_to_dict`."""
+    narrowed = set(stored["narrowed"])
+    tensors = {k: (v.to(torch.int64) if k in narrowed else v).to(device) for k, v in stored["fields"].items()}
+    return Worlds(**tensors, batch_size=[tensors["start"].shape[0]])
+
+
+def _digest(worlds: Worlds) -> str:
+    """A short fingerprint of a pool (its maps, starts, goals and obstacle routes)."""
+    h = hashlib.sha1()
+    for t in (worlds.blocked, worlds.start, worlds.goal, worlds.routes):
+        h.update(t.cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]

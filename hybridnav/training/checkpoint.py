@@ -12,7 +12,9 @@ Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing tha
 * ``"frames"``: env steps trained on; ``"batches"``; ``"best_eval_success"``;
 * ``"obs_shape"``: one observation's shape, e.g. ``[6, 15, 15]``; ``"num_actions"``: 5;
 * ``"config"``: the resolved composed config as a plain dict;
-* ``"rng"``: ``{"torch": ByteTensor, "env": ByteTensor or None}``.
+* ``"rng"``: ``{"torch": ByteTensor, "env": ByteTensor or None}``;
+* ``"run_state"``: what the next batch depends on besides the above, for an exact resume
+  (:mod:`hybridnav.training.run_state`; None with ``train.collector=multi``, absent in older files).
 """
 
 from __future__ import annotations

@@ -65,6 +65,25 @@ class EpisodeTracker:
             "train/episodes": float(succ_all.numel()),
         }
 
+    def state_dict(self) -> dict:
+        """The running sums of the episodes in flight and the recent successes (copies: CPU tensors, ints)."""
+        return {
+            "ret": None if self.ret is None else self.ret.cpu().clone(),
+            "length": None if self.length is None else self.length.cpu().clone(),
+            "collided": None if self.collided is None else self.collided.cpu().clone(),
+            "recent": torch.tensor(list(self.recent), dtype=torch.float64),
+            "episodes": self.episodes,
+        }
+
+    def load_state_dict(self, state: dict, device: torch.device | str = "cpu") -> None:
+        """Continue from :meth:`state_dict`: the episodes in flight keep their sums."""
+        for name in ("ret", "length", "collided"):
+            value = state[name]
+            setattr(self, name, None if value is None else value.to(device))
+        self.recent.clear()
+        self.recent.extend(state["recent"].tolist())
+        self.episodes = int(state["episodes"])
+
     @property
     def recent_success(self) -> float | None:
         """Success rate over the last ``window`` finished episodes (None before the first)."""

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from omegaconf import OmegaConf
+from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 from tqdm import tqdm
 
@@ -51,13 +52,44 @@ def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def make_logger(settings: LoggerSettings, run_dir: str | Path) -> Logger:
+class _ContinuedTensorboardLogger(TensorboardLogger):
+    """A :class:`~torchrl.record.loggers.TensorboardLogger` that continues the event stream of its
+    directory at step ``purge_step``: its new event file starts with TensorBoard's restart marker, so
+    readers drop the events of earlier files at steps ``>= purge_step`` (``SummaryWriter(purge_step)``)."""
+
+    def __init__(self, log_dir: str, purge_step: int) -> None:
+        self._purge_step = purge_step
+        super().__init__(exp_name="", log_dir=log_dir)
+
+    def _create_experiment(self) -> SummaryWriter:
+        return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=self._purge_step)
+
+
+def _drop_csv_rows_after(scalars_dir: Path, step: int) -> None:
+    """Rewrite each ``<tag>.csv`` under ``scalars_dir`` without its rows past ``step`` (atomically)."""
+    for path in sorted(scalars_dir.rglob("*.csv")):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if line.strip() and int(line.split(",", 1)[0]) <= step]
+        if len(kept) != len(lines):
+            _write_text(path, "".join(kept))
+
+
+def make_logger(settings: LoggerSettings, run_dir: str | Path, continue_after: int | None = None) -> Logger:
     """The ``torchrl.record.loggers`` logger that ``settings`` (the ``logger`` group) names, writing under
-    ``run_dir``."""
+    ``run_dir``.
+
+    ``continue_after``: the run continues in place from a checkpoint at that frame; what the directory
+    holds at later steps (logged after the checkpoint, before the run stopped) is dropped, so the
+    resumed run's points replace it: TensorBoard readers purge those events, CSV rows are removed.
+    """
     run_dir = Path(run_dir)
     if isinstance(settings, TensorboardSettings):
+        if continue_after is not None:
+            return _ContinuedTensorboardLogger(str(run_dir), continue_after + 1)
         return TensorboardLogger(exp_name="", log_dir=str(run_dir))  # event files in run_dir itself
     if isinstance(settings, CSVSettings):
+        if continue_after is not None:
+            _drop_csv_rows_after(run_dir / CSV_DIR / "scalars", continue_after)
         return CSVLogger(exp_name=CSV_DIR, log_dir=str(run_dir))
     if isinstance(settings, WandbSettings):
         from torchrl.record.loggers import WandbLogger
@@ -79,6 +111,10 @@ class RunLogger:
 
     ``progress``: ``auto`` shows a tqdm bar when stderr is a terminal and log lines otherwise (CI,
     Hydra multirun, ``nohup``); ``bar`` / ``lines`` force one or the other.
+
+    ``in_place``: the run continues the logs already in ``run_dir`` from ``start_frames`` (see
+    :func:`make_logger`); the config text is not logged again, and the hyperparameter summary written
+    at :meth:`close` replaces the earlier one.
     """
 
     def __init__(
@@ -89,9 +125,12 @@ class RunLogger:
         start_frames: int,
         progress: str = "auto",
         log_every: int = 100_000,
+        in_place: bool = False,
     ):
         self.settings = settings
-        self.logger = make_logger(settings, run_dir)
+        self.run_dir = Path(run_dir)
+        self.in_place = in_place
+        self.logger = make_logger(settings, run_dir, start_frames if in_place else None)
         self.flush_secs = getattr(settings, "flush_secs", None)
         self.last_flush = time.monotonic()
         self.hparams: dict[str, Any] | None = None  # flattened config, for TensorBoard's HPARAMS at close
@@ -114,11 +153,13 @@ class RunLogger:
         logged value of each; TensorBoard writes them at :meth:`close`, W&B keeps the config itself)."""
         text = OmegaConf.to_yaml(OmegaConf.create(config))
         if isinstance(self.logger, TensorboardLogger):
-            self.logger.experiment.add_text("config", "```\n" + text + "\n```", 0)
+            if not self.in_place:  # a run continued in place has it at step 0 already
+                self.logger.experiment.add_text("config", "```\n" + text + "\n```", 0)
             self.hparams = flatten(config)
             self.metrics = {m: float("nan") for m in metrics}
         elif isinstance(self.logger, CSVLogger):
-            self.logger.experiment.add_text("config", text)
+            if not self.in_place:
+                self.logger.experiment.add_text("config", text)
         else:
             self.logger.log_hparams(config)
 
@@ -131,6 +172,12 @@ class RunLogger:
         if self.flush_secs is not None and time.monotonic() - self.last_flush >= self.flush_secs:
             self.logger.flush()
             self.last_flush = time.monotonic()
+
+    def flush(self) -> None:
+        """Write everything logged so far to disk (before a checkpoint: a run continued from it then
+        finds every point up to the checkpoint's frame, even after a hard kill)."""
+        self.logger.flush()
+        self.last_flush = time.monotonic()
 
     def image(self, tag: str, image: np.ndarray, frames: int) -> None:
         """An (H, W, 3) uint8 picture, e.g. the rendered eval episode (``eval/episode``)."""
@@ -170,11 +217,26 @@ class RunLogger:
             self.bar.close()
         if self.hparams is not None and isinstance(self.logger, TensorboardLogger):
             metrics = {f"{HPARAMS_RUN}/{k}": v for k, v in self.metrics.items() if not np.isnan(v)}
+            for old in (self.run_dir / HPARAMS_RUN).glob("events.out.tfevents.*"):
+                old.unlink()  # one summary per run directory: the whole run's, written last
             self.logger.experiment.add_hparams(
                 self.hparams, metrics, run_name=HPARAMS_RUN, global_step=self.last_step
             )
             self.hparams = None
         self.logger.close()
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (a temp file in the same directory, then ``os.replace``)."""
+    fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:

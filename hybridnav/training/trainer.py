@@ -27,7 +27,7 @@ from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import action_spec
 from hybridnav.models.precision import full_precision
 from hybridnav.rendering import render_episode_image
-from hybridnav.training import imitation
+from hybridnav.training import imitation, run_state
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.checkpoint import (
     FORMAT_VERSION,
@@ -38,6 +38,7 @@ from hybridnav.training.checkpoint import (
 from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError
+from hybridnav.training.resume import plan_resume
 from hybridnav.training.run_logger import RunLogger, flatten
 from hybridnav.worlds import Worlds
 
@@ -180,17 +181,21 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     ckpt_dir = run_dir / "checkpoints"
     shape = list(obs_shape(settings.world))  # one observation, [2 * N_t, S, S] (stored as a list)
 
+    plan = plan_resume(t.resume, run_dir)  # train.resume: null, auto (this run dir's last.pt) or a path
     resume = None
-    if t.resume is not None:
-        resume_path = Path(t.resume)
-        resume = load_checkpoint(resume_path)
-        check_resume(resume, config, shape, resume_path)
+    if plan.path is not None:
+        resume = load_checkpoint(plan.path)
+        check_resume(resume, config, shape, plan.path)
     total_batches = math.ceil(t.total_frames / t.frames_per_batch)  # documented: rounded up
     total_frames = total_batches * t.frames_per_batch
     if resume is not None and int(resume["frames"]) >= total_frames:
+        if plan.auto:  # a finished run started again (a rerun, a requeued job): nothing left to do
+            log.info("nothing to do: %s is at frame %d of %d", plan.path, resume["frames"], total_frames)
+            best = resume.get("best_eval_success")
+            return TrainResult(int(resume["frames"]), int(resume.get("batches", 0)), best, None, plan.path)
         raise ValueError(
             f"config key 'train.total_frames' ({t.total_frames}) is not above the {resume['frames']} frames "
-            f"of checkpoint {t.resume}; raise it to train further"
+            f"of checkpoint {plan.path}; raise it to train further"
         )
 
     device = torch.device(t.device)
@@ -207,15 +212,18 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     )
     algo = build_algorithm(settings, shape, action_spec(device), device)
     frames, batches, best, last_eval = 0, 0, None, None
+    exact = False  # continue the stored episodes in flight (the checkpoint's run state)
     if resume is not None:
         algo.load_state_dict(resume)
         frames, batches = int(resume["frames"]), int(resume.get("batches", 0))
         best = resume.get("best_eval_success")
-        torch.set_rng_state(resume["rng"]["torch"])
-        if device.type == "cuda" and resume["rng"].get("cuda"):
-            torch.cuda.set_rng_state_all(resume["rng"]["cuda"])
-        env_seed = int(torch.randint(2**31 - 1, (1,)))  # fresh worlds, reproducible from the checkpoint
-        log.info("resumed from %s at frame %d", t.resume, frames)
+        why_not = run_state.why_not_exact(resume, settings)
+        exact = why_not is None
+        if not exact:  # fresh worlds, reproducible from the checkpoint's RNG state
+            log.warning("resuming from %s with fresh training worlds, not exactly: %s", plan.path, why_not)
+            run_state.restore_rng(resume["rng"], device)
+            env_seed = int(torch.randint(2**31 - 1, (1,)))
+        log.info("resumed from %s at frame %d%s", plan.path, frames, " in place" if plan.in_place else "")
 
     def payload() -> dict[str, Any]:
         return {
@@ -226,6 +234,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             "frames": frames,
             "batches": batches,
             "best_eval_success": best,
+            "run_state": run_state.capture(collector, tracker),
             "obs_shape": shape,
             "num_actions": 5,
             "rng": {
@@ -234,9 +243,11 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             },
         }
 
-    run_log = RunLogger(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every)
+    in_place = resume is not None and plan.in_place  # continue this run dir's event stream and best.pt
+    run_log = RunLogger(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every, in_place)
     run_log.log_config(config, ("eval/success_rate", "train/success_rate"))
-    warmup_batches = 0
+    # after an imitation warm start the first PPO batches train the critic only (a resumed run too)
+    warmup_batches = settings.imitation.critic_warmup_batches if t.imitation is not None else 0
     warm_start = t.imitation is not None and resume is None
     if warm_start:
         # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
@@ -246,14 +257,17 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             log_fn=lambda values, r: run_log.scalars(values, r),
         )  # fmt: skip
         run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
-        warmup_batches = settings.imitation.critic_warmup_batches
 
     # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
     collector = _make_collector(settings, algo.policy, env_seed, device, worlds)
     tracker = EpisodeTracker()
+    if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
+        run_state.restore(resume, collector, tracker)
+        run_state.restore_rng(resume["rng"], device)
     last_path = ckpt_dir / "last.pt"
-    next_eval = frames + t.eval_every if t.eval_every else None
-    next_ckpt = frames + t.checkpoint_every if t.checkpoint_every else None
+    # the schedules of the uninterrupted run: the first multiple of the period after the current frame
+    next_eval = (frames // t.eval_every + 1) * t.eval_every if t.eval_every else None
+    next_ckpt = (frames // t.checkpoint_every + 1) * t.checkpoint_every if t.checkpoint_every else None
     greedy = LearnedPolicy(algo.greedy(), settings.algo.name)  # argmax actions, as eval.py's greedy
     stopped_by = None
 
@@ -320,6 +334,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                     evaluate()
                 if next_ckpt is not None and frames >= next_ckpt:
                     next_ckpt += t.checkpoint_every * math.ceil((frames - next_ckpt + 1) / t.checkpoint_every)
+                    run_log.flush()  # every point up to the checkpoint's frame is on disk before it
                     save_checkpoint(last_path, payload())
                 run_log.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
                 if stop:
@@ -328,6 +343,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                 tick = time.perf_counter()
             if stopped_by is None:
                 evaluate()
+            run_log.flush()
             save_checkpoint(last_path, payload())
     finally:
         collector.shutdown()
