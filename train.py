@@ -11,6 +11,7 @@ from omegaconf import DictConfig
 from hybridnav.cli import run_main, user_errors
 from hybridnav.compose import VERSION_BASE
 from hybridnav.training import train
+from hybridnav.training.requeue import hand_over
 from hybridnav.training.sweep import register_resolvers
 
 register_resolvers()  # hydra.sweep.subdir uses ${hybridnav_job_dirname:...}
@@ -23,6 +24,7 @@ def main(cfg: DictConfig) -> float | None:
     with user_errors():  # a bad config value, map or resume file: "error: ..." and exit 2
         result = train(cfg, HydraConfig.get().runtime.output_dir)
     if result.stopped_by is not None:  # checkpoint written; a signal also ends a sweep
+        hand_over(result.stopped_by, cfg.train.resume)  # under submitit: requeue (does not return)
         sys.exit(EXIT_CODES[result.stopped_by])
     return result.best_eval_success  # the sweep objective
 

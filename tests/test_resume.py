@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import csv
 import logging
+import os
+import re
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -36,6 +42,7 @@ RUN = [
     "train.resume=auto",
     "seed=3",
 ]
+ROOT = Path(__file__).resolve().parents[1]
 #: wall-clock rates: the only logged scalars that differ between two identical runs
 TIMING_TAGS = {"train/fps", "time/collect_fps", "time/update_fps"}
 
@@ -205,3 +212,63 @@ def test_a_pool_that_regenerates_differently_is_refused():
     state["pool"]["seed"] += 1
     with pytest.raises(ValueError, match="generates other worlds than the stored ones"):
         GridNavEnv(world, num_envs=2).load_run_state(state)
+
+
+def _pids_running(*parts: str) -> list[int]:
+    """Live processes whose command line contains every string of ``parts`` (read from /proc)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:  # gone meanwhile
+            continue
+        if all(p in cmdline for p in parts):
+            found.append(int(entry))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc")
+def test_a_job_signalled_before_its_time_limit_is_requeued_and_ends_as_the_uninterrupted_run(tmp_path):
+    """The Slurm path on submitit's local executor (hydra/launcher=submitit_local): SIGUSR2, the pre-timeout
+    signal, reaches the job while it trains; it writes last.pt and hands over to submitit, which requeues
+    it; the requeued job continues in the same job directory (train.resume=auto) and ends with the
+    weights and logged scalars of an uninterrupted run, learning-rate annealing included."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    sweep = tmp_path / "sweep"
+    overrides = [*RUN, "algo.anneal_lr=true", "train.total_frames=2048", "train.eval_every=1024",
+                 "train.checkpoint_every=1024", "train.log_every=256"]  # fmt: skip
+    cmd = [sys.executable, "train.py", "-m", "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"]
+    proc = subprocess.Popen([*cmd, *overrides], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 180
+        task = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            logs = list(sweep.glob("*/train.log"))
+            if logs and "frames 256/" in logs[0].read_text():  # the job's loop runs
+                task = _pids_running("submitit.core._submit", str(sweep))
+                break
+            time.sleep(0.05)
+        assert len(task) == 1, f"expected the one job process, found {task}"
+        os.kill(task[0], signal.SIGUSR2)  # what Slurm sends signal_delay_s before the time limit
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out.decode()[-3000:]
+    (job,) = [p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    log_text = (job / "train.log").read_text()
+    assert "SIGUSR2: checkpoint written; handing the job to the scheduler's requeue" in log_text
+    stopped_at = int(re.search(r"resumed from \S+ at frame (\d+) in place", log_text).group(1))
+    assert 256 <= stopped_at < 2048
+    resumed = load_checkpoint(job / "checkpoints" / "last.pt")
+    assert resumed["frames"] == 2048
+    straight_dir = tmp_path / "straight"
+    train(compose_cfg(*overrides), straight_dir)
+    assert max_weight_difference(load_checkpoint(straight_dir / "checkpoints" / "last.pt"), resumed) == 0.0
+    logged_a, logged_b = scalars(straight_dir), scalars(job)
+    assert [s for s, _ in logged_b["train/episodes"]] == list(range(256, 2049, 256))  # each step once
+    for tag in sorted(set(logged_a) - TIMING_TAGS):
+        assert logged_a[tag] == logged_b[tag], tag
