@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 try:
     import gymnasium as gym
@@ -48,6 +48,7 @@ except ImportError as err:  # the extra is not installed
 from hybridnav import config
 from hybridnav.config import WorldSettings
 from hybridnav.env.grid_env import MOVES, GridNavEnv
+from hybridnav.env.single import SingleWorld
 
 ENV_ID = "hybridnav/GridNav-v0"
 NUM_ACTIONS = len(MOVES)
@@ -94,19 +95,22 @@ def _np(x: torch.Tensor) -> np.ndarray:
 
 
 class GridNavGymEnv(gym.Env[np.ndarray, np.int64]):
-    """One grid world as a ``gymnasium.Env``: a :class:`GridNavEnv` with ``num_envs = 1`` underneath.
+    """One grid world as a ``gymnasium.Env``: a CPU :class:`GridNavEnv` with ``num_envs = 1`` underneath.
 
     Observation, action, reward, ``terminated`` / ``truncated``, info and seeding as in the module
-    docstring (the TorchRL env's contract: :class:`~hybridnav.env.grid_env.GridNavEnv`).
+    docstring (the TorchRL env's contract: :class:`~hybridnav.env.grid_env.GridNavEnv`). The env owns
+    the settings, the world pool and the generator; each step runs one compiled call over that world
+    (:class:`~hybridnav.env.single.SingleWorld`), not a TorchRL step, with the same outputs bit for bit.
 
     Args:
         overrides: Hydra overrides of ``conf/config.yaml``, e.g. ``["env=static", "fov.size=7"]``.
         cfg: a composed config or ``WorldSettings`` instead of ``overrides``.
-        device: torch device of the underlying env.
+        device: must be the CPU (one world gains nothing from an accelerator; use
+            :class:`GridNavVectorEnv` for a batch on CUDA).
         render_mode: must be None (no rendering in this view; see :mod:`hybridnav.rendering`).
 
     Raises:
-        ValueError: a bad override or config value (naming it), or a ``render_mode``.
+        ValueError: a bad override or config value (naming it), a ``render_mode`` or a non-CPU device.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -122,21 +126,20 @@ class GridNavGymEnv(gym.Env[np.ndarray, np.int64]):
         if render_mode is not None:
             raise ValueError(f"render_mode: GridNavGymEnv does not render, got {render_mode!r}")
         self.render_mode = None
+        if torch.device(device).type != "cpu":
+            raise ValueError(f"device: GridNavGymEnv steps one world on the CPU, got device={device!r}")
         self.settings = world_settings(overrides, cfg)
-        self.env = GridNavEnv(self.settings, num_envs=1, device=device)
+        self.env = GridNavEnv(self.settings, num_envs=1, device="cpu")
+        self.world = SingleWorld(self.env)
         self.observation_space = _observation_space(self.env)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
-        self._masked = self.settings.env.action_mask != "none"
-        self._started = False
         self._closed = False
 
-    def _info(self, td: TensorDictBase) -> dict[str, Any]:
-        info: dict[str, Any] = {
-            "success": bool(td.get("success")[0, 0]),
-            "collision": bool(td.get("collision")[0, 0]),
-        }
-        if self._masked:
-            info["action_mask"] = _np(td.get("action_mask")[0])
+    @staticmethod
+    def _info(success: bool, collision: bool, mask: np.ndarray | None) -> dict[str, Any]:
+        info: dict[str, Any] = {"success": success, "collision": collision}
+        if mask is not None:
+            info["action_mask"] = mask
         return info
 
     def reset(
@@ -154,9 +157,8 @@ class GridNavGymEnv(gym.Env[np.ndarray, np.int64]):
         super().reset(seed=None if seed is None else int(seed))
         if seed is not None:
             self.env.set_seed(int(seed))
-        td = self.env.reset()
-        self._started = True
-        return _np(td.get("observation")[0]), self._info(td)
+        obs, mask = self.world.reset()
+        return obs, self._info(False, False, mask)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One step of the env with ``action`` (an int in [0, 5)).
@@ -165,24 +167,17 @@ class GridNavGymEnv(gym.Env[np.ndarray, np.int64]):
             ValueError: ``action`` is not an integer in [0, 5).
             RuntimeError: called before :meth:`reset`.
         """
-        if not self._started:
+        if not self.world.started:
             raise RuntimeError("GridNavGymEnv.step called before reset()")
-        a = np.asarray(action)
-        if a.shape != () or a.dtype.kind not in "iu" or not 0 <= int(a) < NUM_ACTIONS:
+        if type(action) is not int:  # the common case, a Python int, skips numpy
+            a = np.asarray(action)
+            if a.shape != () or a.dtype.kind not in "iu":
+                raise ValueError(f"action must be an integer in [0, {NUM_ACTIONS}), got action={action!r}")
+            action = int(a)
+        if not 0 <= action < NUM_ACTIONS:
             raise ValueError(f"action must be an integer in [0, {NUM_ACTIONS}), got action={action!r}")
-        td = TensorDict(
-            {"action": torch.tensor([int(a)], dtype=torch.int64, device=self.env.device)},
-            batch_size=self.env.batch_size,
-            device=self.env.device,
-        )
-        nxt = self.env.step(td).get("next")
-        return (
-            _np(nxt.get("observation")[0]),
-            float(nxt.get("reward")[0, 0]),
-            bool(nxt.get("terminated")[0, 0]),
-            bool(nxt.get("truncated")[0, 0]),
-            self._info(nxt),
-        )
+        obs, reward, terminated, truncated, success, collision, mask = self.world.step(action)
+        return obs, reward, terminated, truncated, self._info(success, collision, mask)
 
     def close(self) -> None:
         if not self._closed:

@@ -46,8 +46,20 @@ def test_spaces_are_the_envs():
     env.close()
 
 
-@pytest.mark.parametrize("extra", [[], ["env.action_mask=shield", "env.collision_ends_episode=false"]])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        [],
+        ["env.action_mask=shield", "env.collision_ends_episode=false"],
+        ["guidance.replan=true", "env.action_mask=static"],
+        ["guidance.replan=true", "guidance.observe=false", "env.collision_ends_episode=false"],
+        ["guidance.reward=false", "fov.stack=1", "fov.moving_value=2.0", "fov.size=5"],
+        ["env=static"],  # no moving obstacles
+        ["map.pool_size=2", "env.collision_ends_episode=false"],  # many fresh pools
+    ],
+)
 def test_single_env_equals_torchrl_env(extra):
+    """The compiled single-world step gives the batched env's outputs bit for bit, across resets."""
     overrides = [*SMALL, *extra]
     gym_env = GridNavGymEnv(overrides)
     ref = GridNavEnv(settings(*overrides), num_envs=1)
@@ -57,7 +69,7 @@ def test_single_env_equals_torchrl_env(extra):
     np.testing.assert_array_equal(obs, td["observation"][0].numpy())
     rng = np.random.default_rng(0)
     episodes = 0
-    for _ in range(150):
+    for _ in range(300):
         a = int(rng.integers(0, 5))
         td["action"] = torch.tensor([a])
         nxt = ref.step(td)["next"]
@@ -68,7 +80,7 @@ def test_single_env_equals_torchrl_env(extra):
         assert truncated == bool(nxt["truncated"][0, 0])
         assert info["success"] == bool(nxt["success"][0, 0])
         assert info["collision"] == bool(nxt["collision"][0, 0])
-        if "env.action_mask=shield" in extra:
+        if gym_env.settings.env.action_mask != "none":
             np.testing.assert_array_equal(info["action_mask"], nxt["action_mask"][0].numpy())
         if terminated or truncated:
             episodes += 1

@@ -145,8 +145,11 @@ class WorldPool:
                 self._passes_left -= 1
             else:
                 moved = self._install(*self._next_worlds(), in_flight)
-        steps = torch.arange(self._queue_pos, self._queue_pos + count, device=self.device)
+        pos = self._queue_pos
         self._queue_pos += count
+        if pos + count <= self._queue.numel():  # one slice (a fixed pool's queue may wrap around)
+            return self._queue[pos : pos + count].clone(), moved
+        steps = torch.arange(pos, pos + count, device=self.device)
         return self._queue[steps % self._queue.numel()], moved
 
     def _install(
