@@ -12,7 +12,9 @@ shows its step without the cost of its resets). Measured:
 * **reset**: ms per ``reset()`` (ours: the next world of the pool, pool regeneration included on
   average; POGEMA: a fresh map);
 * **SB3 PPO** (stable-baselines3 2.1.0, ``MlpPolicy``) through ``gymnasium.make`` on a ``DummyVecEnv``
-  of ``--sb3-envs`` envs, the same PPO arguments for both: frames/s of ``learn()``.
+  of ``--sb3-envs`` envs, the same PPO arguments for both: frames/s of the training loop (collection
+  and updates, from after SB3's first seeded reset) and of the whole ``learn()`` call. Our seeded
+  reset draws a fresh pool of ``map.pool_size`` worlds per env: set-up time, not loop time.
 
     python benchmarks/single_env.py                        # the full comparison (a few minutes)
     python benchmarks/single_env.py --rounds 1 --sb3-frames 8192   # quick
@@ -97,24 +99,39 @@ def reset_ms(env: gymnasium.Env, seconds: float) -> float:
 
 
 def sb3_rate(make: Any, n_envs: int, frames: int, seed: int) -> dict[str, float]:
+    """SB3 PPO for ``frames``: frames/s of its training loop (from after its first reset, which
+    seeds every env) and of the whole ``learn()`` call."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    class LoopStart(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()  # after SB3's set-up and first (seeded) reset
+
+        def _on_step(self) -> bool:
+            return True
+
     venv = DummyVecEnv([make] * n_envs)
-    model = PPO(
-        "MlpPolicy", venv, n_steps=256, batch_size=256, n_epochs=4, seed=seed, device="cpu", verbose=0
-    )
+    model = PPO("MlpPolicy", venv, n_steps=256, batch_size=256, n_epochs=4, seed=seed, device="cpu")
+    mark = LoopStart()
     t0 = time.perf_counter()
-    model.learn(total_timesteps=frames)
-    dt = time.perf_counter() - t0
+    model.learn(total_timesteps=frames, callback=mark)
+    end = time.perf_counter()
     venv.close()
-    return {"frames": model.num_timesteps, "seconds": dt, "frames_per_s": model.num_timesteps / dt}
+    n = model.num_timesteps
+    return {
+        "frames": n,
+        "loop_frames_per_s": n / (end - mark.start),
+        "learn_frames_per_s": n / (end - t0),
+        "setup_s": mark.start - t0,
+    }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seconds", type=float, default=5.0, help="stepping time per env per round")
-    p.add_argument("--rounds", type=int, default=3, help="rounds of stepping, the envs taking turns")
+    p.add_argument("--seconds", type=float, default=3.0, help="stepping time per env per round")
+    p.add_argument("--rounds", type=int, default=5, help="rounds of stepping, the envs taking turns")
     p.add_argument("--reset-seconds", type=float, default=3.0, help="time spent timing resets per env")
     p.add_argument("--sb3-frames", type=int, default=32768, help="SB3 PPO frames per env (0: skip)")
     p.add_argument("--sb3-envs", type=int, default=8, help="envs in SB3's DummyVecEnv")
@@ -155,14 +172,18 @@ def main() -> None:
             res[name]["sb3"] = sb3_rate(make, args.sb3_envs, args.sb3_frames, 0)
 
     print(f"machine: {res['machine']}; torch threads 1; overrides of ours: {args.override or 'none'}")
-    print(
-        "| env | steps/s (random) | per round | episodes/s | steps/episode | reset (ms) | SB3 PPO frames/s |"
-    )
-    print("|---|---:|---|---:|---:|---:|---:|")
+    cols = ["env", "steps/s (random)", "per round", "episodes/s", "steps/episode", "reset (ms)"]
+    cols += ["SB3 loop frames/s", "SB3 learn() frames/s"]
+    print("| " + " | ".join(cols) + " |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
     for name in envs:
         x = res[name]
         per = ", ".join(f"{v:,.0f}" for v in x["steps_per_s_rounds"])
-        sb3 = f"{x['sb3']['frames_per_s']:,.0f}" if "sb3" in x else "-"
+        sb3 = (
+            f"{x['sb3']['loop_frames_per_s']:,.0f} | {x['sb3']['learn_frames_per_s']:,.0f}"
+            if "sb3" in x
+            else "- | -"
+        )
         print(
             f"| {name} | {x['steps_per_s']:,.0f} | {per} | {x['episodes_per_s']:,.0f} | "
             f"{x['steps_per_episode']:.1f} | {x['reset_ms']:.3f} | {sb3} |"
@@ -171,8 +192,11 @@ def main() -> None:
         line = f"ours / {peer}: steps/s {res['hybridnav']['steps_per_s'] / res[peer]['steps_per_s']:.2f}x"
         line += f", reset time {res['hybridnav']['reset_ms'] / res[peer]['reset_ms']:.3f}x"
         if args.sb3_frames:
-            sb3 = res["hybridnav"]["sb3"]["frames_per_s"] / res[peer]["sb3"]["frames_per_s"]
-            line += f", SB3 PPO frames/s {sb3:.2f}x"
+            for what in ("loop", "learn"):
+                sb3 = (
+                    res["hybridnav"]["sb3"][f"{what}_frames_per_s"] / res[peer]["sb3"][f"{what}_frames_per_s"]
+                )
+                line += f", SB3 {what} frames/s {sb3:.2f}x"
         print(line)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
