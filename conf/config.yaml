@@ -1,10 +1,9 @@
-# Root config. Every group mirrors a module of the package (see README "Configuration").
+# Root config of train.py. Every group mirrors a module of the package (docs/configuration.md); every
+# default is written once, in the schema hybridnav/config.py (TrainConfig and the settings it holds,
+# registered with Hydra when hybridnav.config is imported: Hydra rejects unknown keys and wrong types,
+# naming the key). The YAML files of each group set only what their option changes.
 defaults:
-  # The schema, hybridnav/config.py::TrainConfig, registered when hybridnav.config is imported (train.py,
-  # eval.py and every module that reads config import it): Hydra rejects unknown keys and wrong types, naming
-  # the key. "optional": a Hydra compose that never imported it still composes, and run_settings() then
-  # applies the same schema to the composed dict.
-  - optional schema@_global_: config
+  - schema@_global_: config
   - map: random
   - env: dynamic
   - guidance: "on"
@@ -14,41 +13,6 @@ defaults:
   - model: mlp
   - logger: tensorboard
   - _self_
-
-# One seed for everything random (maps, start/goal, obstacles, conflict draws, network init).
-seed: 0
-
-# Training loop (hybridnav/config.py::TrainSettings documents every field).
-train:
-  total_frames: 5000000  # env steps (the paper: 5M); rounded up to whole batches
-  num_envs: 128  # envs in one batched env (per worker with collector=multi)
-  frames_per_batch: 8192  # env steps between updates, all workers together
-  device: cpu  # cpu, or cuda / cuda:N
-  collector: single  # single (Collector) or multi (MultiSyncCollector, num_workers processes)
-  num_workers: 2
-  num_threads: null  # torch threads in the trainer; null = torch default
-  precision: fp32  # fp32, or bf16: the networks' large products in bfloat16 (autocast), the rest float32
-  eval_every: 500000  # frames between greedy evaluations on the fixed eval worlds (0: end only)
-  eval_episodes: 256  # fixed eval worlds, seeded seed + eval_seed_offset (disjoint from training); +-6 points
-  eval_seed_offset: 10000
-  eval_image: true  # log one rendered eval episode per evaluation as eval/episode
-  checkpoint_every: 500000  # frames between checkpoints/last.pt writes (0: end only)
-  log_every: 100000  # frames between console lines when no progress bar is shown
-  progress: auto  # auto (bar on a TTY, log lines otherwise), bar, lines
-  resume: null  # checkpoint path to continue from, or auto: this run dir's checkpoints/last.pt if any
-  imitation: null  # expert for a warm start before PPO: null (PPO from scratch), reactive, fov_replan
-
-# Imitation warm start (used when train.imitation names an expert; hybridnav/training/imitation.py;
-# fields: hybridnav/config.py::ImitationSettings).
-imitation:
-  rounds: 4  # round 0: the expert drives; later rounds: the learner drives, the expert labels (DAgger)
-  frames_per_round: 200000  # labelled states per round
-  epochs: 2  # passes over all data gathered so far, after each round
-  minibatch_size: 1024
-  lr: 1.0e-3  # Adam, cross-entropy on the expert's actions
-  num_envs: 256  # envs stepped together while collecting
-  critic_warmup_batches: 4  # first PPO batches train only the critic, so the cloned actor is kept
-  dynamic_density: null  # moving-obstacle density of the imitation worlds (null: env.dynamic_density)
 
 hydra:
   run:

@@ -5,13 +5,15 @@ registers them with Hydra's ``ConfigStore``:
 
 * ``schema/config`` (:class:`TrainConfig`) and ``schema/eval`` (:class:`EvalConfig`): the roots of
   ``conf/config.yaml`` (``train.py``) and ``conf/eval.yaml`` (``eval.py``), first in their defaults lists
-  (``- optional schema@_global_: config``);
+  (``- schema@_global_: config``);
 * ``schema/algo/<family>``, ``schema/model/<name>``, ``schema/logger/<name>``: the groups whose keys depend on
-  the option; each option's YAML extends its schema (``- optional /schema/algo@_here_: ppo``, then
-  ``_self_``).
+  the option; each option's YAML extends its schema (``- /schema/algo@_here_: ppo``, then ``_self_``).
 
-The references are ``optional`` so that a Hydra compose in a process that never imported this module still
-composes (untyped); :func:`typed` applies the same schema afterwards either way.
+Every default is written once, here: a field's default is the value a composed config holds unless a YAML
+option or an override sets it. The YAML files under ``conf/`` hold only what an option changes (``env=static``
+sets ``env.name`` and ``env.dynamic_density``); the default option of a group (``env=dynamic``,
+``algo=ppo``, ``fov=paper``, ...) changes nothing. Composing ``conf/`` therefore needs this module imported
+(``hybridnav.compose``, ``train.py`` and ``eval.py`` import it).
 
 Hydra then rejects a wrong type (``fov.size=abc``) or an unknown key (``train.epochs=3``, a typo in a YAML
 file) while composing, naming the full key. A config that arrives as a plain dict (a checkpoint's stored
@@ -111,7 +113,10 @@ class FovSettings:
 
     size: int = 15  #: H_l = W_l, odd and >= 3
     stack: int = 3  #: N_t, frames of history stacked in the observation
-    moving_value: float = -1.0  #: view-channel value of a moving obstacle (0 free and 1 static are fixed)
+    #: view-channel value of a moving obstacle (0 free and 1 static are fixed). The paper does not fix the
+    #: values; -1 keeps moving obstacles apart from walls, 2 makes them "more blocked than a wall", so that
+    #: what a network learns about walls (a positive input ahead: do not step there) carries over
+    moving_value: float = -1.0
 
 
 @dataclass(frozen=True)
@@ -206,34 +211,29 @@ class DQNSettings:
 
 
 @dataclass(frozen=True)
-class ModelSettings:
-    """``model`` group: ``mlp`` (the paper's flatten -> Linear(hidden) -> ReLU -> Linear) or ``cnn``
-    (3x3 convolutions first, :class:`hybridnav.models.CNN`)."""
+class MLPSettings:
+    """``model=mlp``: the paper's encoder (section IV.A), flatten 2*N_t*H_l*W_l -> Linear(hidden) -> ReLU ->
+    Linear(out) (:class:`hybridnav.models.MLP`); the PPO critic and the DQN Q-network have the same shape."""
 
     name: str = "mlp"
     hidden: int = 128  #: hidden width (the paper: 128)
-    #: ``cnn`` only (null for ``mlp``): output channels of each 3x3 convolution, in order
-    channels: list[int] | None = None
-    #: ``cnn`` only (null for ``mlp``): stride (1 or 2) of each convolution, as many as ``channels``
-    strides: list[int] | None = None
 
 
 @dataclass(frozen=True)
-class MLPSchema:
-    """Schema of ``model=mlp`` (``conf/model/mlp.yaml``): the keys an MLP is built from."""
-
-    name: str = "mlp"
-    hidden: int = 128
-
-
-@dataclass(frozen=True)
-class CNNSchema:
-    """Schema of ``model=cnn`` (``conf/model/cnn.yaml``)."""
+class CNNSettings:
+    """``model=cnn``: one 3x3 convolution (padding 1, then ReLU) per ``channels`` entry, with the stride of
+    the same ``strides`` entry, then flatten -> Linear(hidden) -> ReLU -> Linear(out)
+    (:class:`hybridnav.models.CNN`). The defaults map 6 -> 16 channels at stride 2 (15x15 -> 8x8), 16 -> 32
+    at 8x8, 2048 -> 128 -> 5."""
 
     name: str = "cnn"
-    hidden: int = 128
-    channels: list[int] = field(default_factory=lambda: [16, 32])
-    strides: list[int] = field(default_factory=lambda: [2, 1])
+    hidden: int = 128  #: hidden width
+    channels: list[int] = field(default_factory=lambda: [16, 32])  #: output channels of each convolution
+    strides: list[int] = field(default_factory=lambda: [2, 1])  #: stride (1 or 2) of each convolution
+
+
+#: ``model`` group: the settings (and schema) of each option.
+ModelSettings = MLPSettings | CNNSettings
 
 
 @dataclass(frozen=True)
@@ -312,10 +312,43 @@ class PolicySettings:
 
 # -------------------------------------------------------------------------------------------- roots
 #: ``algo`` group: the schema of each learner family (``ppo`` and ``ppo_paper`` share ``ppo``); which
-#: algorithm name belongs to which family is :data:`hybridnav.training.algorithms.ALGORITHMS`.
+#: algorithm name belongs to which family is :data:`ALGORITHMS`.
 ALGO_SCHEMAS: dict[str, type] = {"ppo": PPOSettings, "dqn": DQNSettings}
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """One entry of :data:`ALGORITHMS`."""
+
+    #: learner family: ``ppo`` (:class:`~hybridnav.training.ppo.PPO`) or ``dqn``; also the schema of the
+    #: ``algo`` node (``conf/algo/*.yaml`` extend ``/schema/algo/<family>``) and the eval policy name
+    family: str
+    summary: str  #: one line for listings
+
+    @property
+    def settings(self) -> type[PPOSettings] | type[DQNSettings]:
+        """The dataclass (and Hydra schema) of this algorithm's ``algo`` node."""
+        return ALGO_SCHEMAS[self.family]
+
+
+#: ``algo.name`` -> what it is. ``conf/algo/<name>.yaml`` sets what the option changes in its schema.
+ALGORITHMS: dict[str, AlgorithmSpec] = {
+    "ppo": AlgorithmSpec("ppo", "PPO with the tuned defaults (Adam 3e-4, rewards scaled by 0.01)"),
+    "ppo_paper": AlgorithmSpec("ppo", "PPO with the paper's RMSprop 3e-5 and raw Eq. 1 rewards"),
+    "dqn": AlgorithmSpec("dqn", "double DQN with the paper's epsilon-greedy schedule"),
+}
+ALGO_NAMES: tuple[str, ...] = tuple(ALGORITHMS)
+
+
+def names_of(family: str) -> tuple[str, ...]:
+    """The algorithm names of a learner family: ``names_of("ppo") == ("ppo", "ppo_paper")``."""
+    return tuple(name for name, spec in ALGORITHMS.items() if spec.family == family)
+
+
+PPO_NAMES = names_of("ppo")
+DQN_NAMES = names_of("dqn")
 #: ``model`` group: the schema of each option (the networks: :data:`hybridnav.models.MODELS`).
-MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSchema, "cnn": CNNSchema}
+MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSettings, "cnn": CNNSettings}
 
 
 @dataclass
@@ -348,7 +381,7 @@ class EvalConfig(_WorldNodes):
     policy: PolicySettings = field(default_factory=PolicySettings)
     checkpoint: str | None = None  #: trained model for policy=ppo / dqn: a file, or a shipped model's name
     eval: EvalSettings = field(default_factory=EvalSettings)
-    seed: int = 0
+    seed: int = MISSING  #: the env seed; ``conf/eval.yaml`` sets it to ``${eval.seed}``
 
 
 def _schema_node(cls: type) -> DictConfig:

@@ -26,6 +26,8 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
+from hybridnav.config import FovSettings
+
 # Action ids and their (d_row, d_col), as in the env.
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 IDLE = 4
@@ -94,7 +96,9 @@ def safe_cells(static: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
     return ~static & ~dilate4(moving)
 
 
-def reactive_actions(observation: torch.Tensor, moving_value: float = -1.0) -> torch.Tensor:
+def reactive_actions(
+    observation: torch.Tensor, moving_value: float = FovSettings.moving_value
+) -> torch.Tensor:
     """The reactive rule on the latest frame of observations (N, 2 * N_t, S, S): (N,) long actions.
     ``moving_value`` is the view value of a moving obstacle (``fov.moving_value``).
 

@@ -9,7 +9,7 @@ from hybridnav.cli import composition_error_message
 from hybridnav.config import obs_shape, world_settings
 from hybridnav.env import make_env
 
-from conftest import compose_cfg
+from conftest import CONF, compose_cfg
 
 
 @pytest.mark.parametrize(
@@ -81,7 +81,7 @@ def test_a_plain_dict_gets_the_same_schema(node, message):
 
 
 def test_both_roots_are_typed_by_their_schema():
-    """The optional schema references in conf/ resolve (a typo there would silently drop the schema)."""
+    """The schema references in conf/ resolve to the schema dataclasses."""
     from omegaconf import OmegaConf
 
     from hybridnav.config import EvalConfig, FovSettings, MapSettings, PolicySettings, TrainConfig
@@ -133,3 +133,35 @@ def test_movingai_map_too_full_for_obstacles(tmp_path):
     tiny.write_text("type octile\nheight 3\nwidth 3\nmap\n@@@\n@.@\n@@@\n")
     with pytest.raises(ValueError, match=r"tiny\.map.*1 free cells"):
         make_env(compose_cfg("map=movingai", f"map.path={tiny}", "env=static"))
+
+
+def test_every_default_is_written_once():
+    """A YAML option sets only keys whose value differs from the schema's default (the default lives in
+    hybridnav/config.py alone), and the default option of a group sets nothing."""
+    from omegaconf import OmegaConf
+
+    from hybridnav.config import ALGO_SCHEMAS, ALGORITHMS, LOGGERS, MODEL_SCHEMAS, EvalConfig, TrainConfig
+
+    def defaults(cls: type) -> dict:
+        return OmegaConf.to_container(OmegaConf.structured(cls))
+
+    root = defaults(TrainConfig) | defaults(EvalConfig)
+    for path in sorted(CONF.rglob("*.yaml")):
+        group = path.relative_to(CONF).parts[0] if path.parent != CONF else None
+        if group == "hydra":
+            continue
+        node = OmegaConf.to_container(OmegaConf.load(path)) or {}
+        node.pop("defaults", None)
+        node.pop("hydra", None)
+        if group is None:
+            assert set(node) <= {"seed"}, path  # conf/eval.yaml: seed: ${eval.seed}
+            continue
+        if group == "algo":
+            schema = defaults(ALGO_SCHEMAS[ALGORITHMS[path.stem].family])
+        elif group in ("model", "logger"):
+            schema = defaults({"model": MODEL_SCHEMAS, "logger": LOGGERS}[group][path.stem])
+        else:
+            schema = root[group]
+        for key, value in node.items():
+            assert key in schema, (path, key)
+            assert value != schema[key], f"{path}: {key}: {value!r} is the schema's default"

@@ -18,9 +18,16 @@ from tensordict import TensorDict
 
 from hybridnav.cli import composition_error_message
 from hybridnav.compose import VERSION_BASE
-from hybridnav.config import ALGO_SCHEMAS, LOGGERS, MODEL_SCHEMAS, ModelSettings
+from hybridnav.config import (
+    ALGO_SCHEMAS,
+    ALGORITHMS,
+    DQN_NAMES,
+    LOGGERS,
+    MODEL_SCHEMAS,
+    PPO_NAMES,
+    CNNSettings,
+)
 from hybridnav.training import DivergedError, run_settings, train
-from hybridnav.training.algorithms import ALGORITHMS, DQN_NAMES, PPO_NAMES
 from hybridnav.training.episode_stats import EpisodeTracker
 
 from conftest import TINY_RUN, compose_cfg
@@ -102,7 +109,7 @@ def test_every_group_option_composes_and_validates():
     for name, spec in ALGORITHMS.items():
         algo = run_settings(compose_cfg(f"algo={name}")).algo
         assert algo.name == name and type(algo) is spec.settings
-    assert run_settings(compose_cfg("model=cnn")).model == ModelSettings("cnn", 128, [16, 32], [2, 1])
+    assert run_settings(compose_cfg("model=cnn")).model == CNNSettings("cnn", 128, [16, 32], [2, 1])
     assert run_settings(compose_cfg("logger=csv")).logger.name == "csv"
     for group, option in [("env", "static"), ("guidance", "off"), ("guidance", "on"), ("map", "random")]:
         run_settings(compose_cfg(f"{group}={option}"))
@@ -112,7 +119,7 @@ def test_every_group_option_composes_and_validates():
 
 def test_one_table_of_names_per_group():
     """The option files of conf/, the schemas and the name tables agree."""
-    from hybridnav.models import MODEL_KEYS, MODELS
+    from hybridnav.models import MODELS
 
     def options(group: str) -> set[str]:
         return {p.stem for p in (ROOT / "conf" / group).glob("*.yaml")}
@@ -124,10 +131,7 @@ def test_one_table_of_names_per_group():
     for name, schema in MODEL_SCHEMAS.items():  # a model schema lists exactly what its network is built from
         built_from = list(inspect.signature(MODELS[name]).parameters)[2:]  # after obs_shape, out_features
         keys = {f.name for f in dataclasses.fields(schema)} - {"name"}
-        assert set(MODEL_KEYS[name]) == set(built_from) == keys
-        assert {f.name for f in dataclasses.fields(schema)} <= {
-            f.name for f in dataclasses.fields(ModelSettings)
-        }
+        assert set(built_from) == keys
 
 
 def test_the_slurm_launcher_config_still_composes():

@@ -1,7 +1,3 @@
-# Local field of view H_l = W_l = size (odd), and N_t = stack frames of history.
-size: 15
-stack: 3
-# View-channel value of a moving obstacle (free 0, static 1). The paper does not fix the values;
-# -1 keeps moving obstacles apart from walls, 2 makes them "more blocked than a wall", so that what a
-# network learns about walls (a positive input ahead: do not step there) carries over to obstacles.
-moving_value: -1.0
+# The paper's local field of view: H_l = W_l = 15, N_t = 3 stacked frames, a moving obstacle shown as -1
+# in the view channel (free 0, static 1). Every value is the schema's default:
+# hybridnav/config.py::FovSettings documents each key and why moving_value is -1.

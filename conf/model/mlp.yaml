@@ -1,8 +1,5 @@
 # The paper's encoder (section IV.A): flatten 2*N_t*H_l*W_l -> Linear(hidden) -> ReLU -> Linear(5).
-# The PPO critic and the DQN Q-network use the same shape (1 and 5 outputs).
+# Every value is the schema's default: hybridnav/config.py::MLPSettings.
 defaults:
-  - optional /schema/model@_here_: mlp  # hybridnav/config.py::MLPSchema
+  - /schema/model@_here_: mlp
   - _self_
-
-name: mlp
-hidden: 128

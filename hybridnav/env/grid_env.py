@@ -12,7 +12,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from hybridnav.config import WorldSettings, obs_shape, world_settings
+from hybridnav.config import FovSettings, WorldSettings, obs_shape, world_settings
 from hybridnav.env.encoding import BLOCKED, encode_worlds
 from hybridnav.env.pool import WorldPool
 from hybridnav.env.reward import descent_reward, guidance_reward
@@ -29,7 +29,7 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 # Observation values (documented contract).
 FREE = 0.0
 STATIC = 1.0  # static obstacle or outside the map
-MOVING = -1.0  # moving obstacle
+MOVING = FovSettings.moving_value  # moving obstacle (fov.moving_value; this is its default)
 PATH_AHEAD = 1.0  # guidance cell not reached yet
 PATH_DONE = 0.5  # guidance cell already reached (paid); not used with guidance.replan
 GOAL = 2.0  # the goal, shown with or without guidance

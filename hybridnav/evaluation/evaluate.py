@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
-from hybridnav.config import obs_shape, world_settings
+from hybridnav.config import ALGORITHMS, obs_shape, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation.metrics import format_table, summarize, write_episodes_csv
 from hybridnav.evaluation.policies import (
@@ -48,7 +48,6 @@ from hybridnav.evaluation.runner import RunResult, run_episodes
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
 from hybridnav.rendering import save_episode
-from hybridnav.training.algorithms import ALGORITHMS
 from hybridnav.training.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
 
 

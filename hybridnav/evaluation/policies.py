@@ -22,11 +22,11 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from hybridnav.config import ALGORITHMS
 from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
 from hybridnav.experts import expert_actions
 from hybridnav.maps.cells import cell_to_rc
 from hybridnav.planning.astar import astar
-from hybridnav.training.algorithms import ALGORITHMS
 
 CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
 #: the learned policies: one per learner family of :data:`~hybridnav.training.algorithms.ALGORITHMS` (``ppo``

@@ -17,11 +17,6 @@ from hybridnav.models.mlp import MLP
 
 NUM_ACTIONS = 5
 MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN}
-#: the ``model`` config keys each network is built from (besides ``name``): the fields of its schema
-#: (:data:`hybridnav.config.MODEL_SCHEMAS`)
-MODEL_KEYS: dict[str, tuple[str, ...]] = {
-    name: tuple(f.name for f in fields(schema) if f.name != "name") for name, schema in MODEL_SCHEMAS.items()
-}
 
 
 def action_spec(device: torch.device | str = "cpu") -> Categorical:
@@ -44,8 +39,9 @@ def build_network(model: Any, obs_shape: Sequence[int], out_features: int) -> nn
     """The network named by ``model.name`` (``model`` group settings, a dataclass or a mapping).
 
     Args:
-        model: has ``name`` and the keys of ``MODEL_KEYS[name]`` (``ModelSettings`` or the stored
-            config dict).
+        model: the ``model`` settings (:data:`hybridnav.config.ModelSettings`) or a stored config's
+            ``model`` node: ``name`` and the fields of that option's schema
+            (:data:`hybridnav.config.MODEL_SCHEMAS`), which are the network's keyword arguments.
         obs_shape: one observation, e.g. ``(6, 15, 15)``.
         out_features: 5 for logits / Q-values, 1 for a value.
     """
@@ -53,7 +49,7 @@ def build_network(model: Any, obs_shape: Sequence[int], out_features: int) -> nn
     name = get("name")
     if name not in MODELS:
         raise ValueError(f"config key 'model.name' must be one of {sorted(MODELS)}, got {name!r}")
-    kwargs = {key: get(key) for key in MODEL_KEYS[name]}
+    kwargs = {f.name: get(f.name) for f in fields(MODEL_SCHEMAS[name]) if f.name != "name"}
     missing = [key for key, value in kwargs.items() if value is None]
     if missing:
         raise ValueError(f"config key 'model.{missing[0]}' is needed for model.name={name!r}")
@@ -66,7 +62,6 @@ __all__ = [
     "MLP",
     "action_spec",
     "MODELS",
-    "MODEL_KEYS",
     "NUM_ACTIONS",
     "build_network",
     "greedy_policy",

@@ -27,19 +27,19 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
+from hybridnav.config import ALGORITHMS, EnvSettings, FovSettings, GuidanceSettings, PPOSettings
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 from hybridnav.resources import pretrained_path
-from hybridnav.training.algorithms import ALGORITHMS
 
 FORMAT_VERSION = 1
 # Config keys added after checkpoints were first written, with the value an older checkpoint (which
 # lacks the key) implicitly used. Resume and evaluation compare a stored config through these.
 IMPLICIT_DEFAULTS = {
-    "env.action_mask": "none",
-    "guidance.replan": False,
-    "fov.moving_value": -1.0,
-    "algo.anneal_lr": False,
-    "algo.ortho_init": False,
+    "env.action_mask": EnvSettings.action_mask,
+    "guidance.replan": GuidanceSettings.replan,
+    "fov.moving_value": FovSettings.moving_value,
+    "algo.anneal_lr": PPOSettings.anneal_lr,
+    "algo.ortho_init": PPOSettings.ortho_init,
 }
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
 

@@ -16,13 +16,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hybridnav.config import (
+    ALGORITHMS,
     LOGGERS,
     MODEL_SCHEMAS,
+    PPO_NAMES,
     WANDB_MODES,
+    CNNSettings,
     CSVSettings,
     DQNSettings,
     ImitationSettings,
     LoggerSettings,
+    MLPSettings,
     ModelSettings,
     PPOSettings,
     TensorboardSettings,
@@ -40,18 +44,19 @@ from hybridnav.config import (
 )
 from hybridnav.experts import EXPERTS
 from hybridnav.models.precision import PRECISIONS
-from hybridnav.training.algorithms import ALGORITHMS, PPO_NAMES
+from hybridnav.training.optim import OPTIMIZERS
 
-OPTIMIZERS = ("adam", "rmsprop")
 COLLECTORS = ("single", "multi")
 PROGRESS = ("auto", "bar", "lines")
 CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
 
 __all__ = [
+    "CNNSettings",
     "CSVSettings",
     "DQNSettings",
     "ImitationSettings",
     "LoggerSettings",
+    "MLPSettings",
     "ModelSettings",
     "PPOSettings",
     "RunSettings",
@@ -158,12 +163,8 @@ def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: PPOSettings 
 
 
 def _check_model(m: ModelSettings) -> None:
-    check_choice("model.name", m.name, MODEL_SCHEMAS)
     check_at_least("model.hidden", m.hidden, 1)
-    if m.name != "cnn":
-        for key in ("channels", "strides"):
-            if getattr(m, key) is not None:
-                raise ValueError(f"config key 'model.{key}' is only for model=cnn, got {getattr(m, key)!r}")
+    if not isinstance(m, CNNSettings):
         return
     if not m.channels:
         fail("model.channels", "a non-empty list for cnn", m.channels)
@@ -212,7 +213,10 @@ def run_settings(cfg: Any) -> RunSettings:
     else:
         _check_dqn(algo)
 
-    model = typed(ModelSettings, "model", config_node(cfg, "model"))
+    model_node = config_node(cfg, "model")
+    model_name = model_node.get("name", "mlp")
+    check_choice("model.name", model_name, MODEL_SCHEMAS)
+    model = typed(MODEL_SCHEMAS[model_name], "model", model_node)
     _check_model(model)
     logger = _logger(config_node(cfg, "logger"))
     imitation = typed(ImitationSettings, "imitation", config_node(cfg, "imitation"))

@@ -13,8 +13,8 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
+from hybridnav.config import DQNSettings, ModelSettings
 from hybridnav.models import MASK_KEY, NUM_ACTIONS, build_network, greedy_policy, q_actor
-from hybridnav.training.config import DQNSettings, ModelSettings
 from hybridnav.training.optim import check_finite, guarded_step, make_optimizer
 
 # Only what the TD target needs is stored (two observations per transition dominate the memory).

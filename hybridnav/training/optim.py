@@ -7,7 +7,8 @@ from collections.abc import Iterable, Mapping
 
 import torch
 
-from hybridnav.training.config import OPTIMIZERS
+#: ``algo.optimizer`` choices
+OPTIMIZERS = ("adam", "rmsprop")
 
 
 class DivergedError(RuntimeError):

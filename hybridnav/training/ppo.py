@@ -11,9 +11,9 @@ from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDic
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from hybridnav.config import ModelSettings, PPOSettings
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
 from hybridnav.models.mlp import MLP, MLPHead, fused_first_layers
-from hybridnav.training.config import ModelSettings, PPOSettings
 from hybridnav.training.optim import check_finite, deferred_step, make_optimizer, raise_if_bad
 
 # ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
