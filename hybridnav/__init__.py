@@ -18,9 +18,9 @@ def make_env(*args, **kwargs):
 def load_pretrained(name: str, device: str = "cpu"):
     """A shipped model by name, e.g. ``"hybrid"``: (greedy policy, its training config).
 
-    See :func:`hybridnav.training.load_pretrained`; :func:`hybridnav.pretrained_names` lists the names.
+    See :func:`hybridnav.checkpoint.load_pretrained`; :func:`hybridnav.pretrained_names` lists the names.
     """
-    from hybridnav.training.checkpoint import load_pretrained as _load_pretrained
+    from hybridnav.checkpoint import load_pretrained as _load_pretrained
 
     return _load_pretrained(name, device)
 

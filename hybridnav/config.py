@@ -307,7 +307,7 @@ class EvalSettings:
 class PolicySettings:
     """``policy`` group of ``conf/eval.yaml``."""
 
-    name: str = "astar"  #: one of :data:`hybridnav.evaluation.policies.POLICIES`
+    name: str = "astar"  #: one of :data:`hybridnav.rollout.policies.POLICIES`
 
 
 # -------------------------------------------------------------------------------------------- roots

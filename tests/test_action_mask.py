@@ -11,6 +11,7 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
+from hybridnav.checkpoint import load_policy
 from hybridnav.config import world_settings
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, LEFT, MOVES, RIGHT, UP
@@ -19,7 +20,6 @@ from hybridnav.maps import parse_ascii_map
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, q_actor
 from hybridnav.training import train
 from hybridnav.training.algorithms import build_algorithm
-from hybridnav.training.checkpoint import load_policy
 from hybridnav.training.config import run_settings
 from hybridnav.worlds import Worlds, make_world
 

@@ -12,9 +12,9 @@ import torch
 from PIL import Image
 
 from hybridnav.evaluation import evaluate
-from hybridnav.evaluation.metrics import read_episodes_csv
 from hybridnav.evaluation.report import main as report_main
 from hybridnav.evaluation.settings import merge_env_config
+from hybridnav.rollout.metrics import read_episodes_csv
 
 from conftest import compose_eval
 

@@ -15,9 +15,9 @@ from hybridnav.evaluation import (
     evaluate,
     run_episodes,
 )
-from hybridnav.evaluation.metrics import read_episodes_csv
 from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
+from hybridnav.rollout.metrics import read_episodes_csv
 from hybridnav.worlds import make_world
 
 from conftest import compose_eval

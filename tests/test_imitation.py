@@ -7,9 +7,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import MLP
 from hybridnav.models.actors import greedy_policy
+from hybridnav.rollout.runner import EvaluationSet
 from hybridnav.training import load_policy, run_settings, train
 from hybridnav.training.export import export_model
 from hybridnav.training.imitation import ImitationSettings, warm_start

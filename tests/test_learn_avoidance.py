@@ -42,8 +42,8 @@ from tensordict import TensorDictBase
 from hybridnav.config import world_settings
 from hybridnav.env.grid_env import IDLE, GridNavEnv
 from hybridnav.evaluation import AStarFollower, LearnedPolicy, run_episodes
-from hybridnav.evaluation.policies import Policy, ReactivePolicy
 from hybridnav.maps import parse_ascii_map
+from hybridnav.rollout.policies import Policy, ReactivePolicy
 from hybridnav.training import load_policy, train
 from hybridnav.worlds import Worlds, make_world
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from hybridnav.evaluation.metrics import (
+from hybridnav.rollout.metrics import (
     CSV_COLUMNS,
     EpisodeRecord,
     format_table,
@@ -14,7 +14,7 @@ from hybridnav.evaluation.metrics import (
     wilson_interval,
     write_episodes_csv,
 )
-from hybridnav.evaluation.outcomes import OUTCOMES, STUCK_MAX_CELLS, STUCK_WINDOW
+from hybridnav.rollout.outcomes import OUTCOMES, STUCK_MAX_CELLS, STUCK_WINDOW
 
 
 def rec(

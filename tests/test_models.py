@@ -10,15 +10,15 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from hybridnav.env import make_env
-from hybridnav.models import CNN, MLP, action_spec, build_network, greedy_policy, ppo_actor, q_actor
-from hybridnav.training import run_settings, train
-from hybridnav.training.checkpoint import (
+from hybridnav.checkpoint import (
     load_checkpoint,
     load_policy,
     network_from_checkpoint,
     save_checkpoint,
 )
+from hybridnav.env import make_env
+from hybridnav.models import CNN, MLP, action_spec, build_network, greedy_policy, ppo_actor, q_actor
+from hybridnav.training import run_settings, train
 
 CONF = os.path.join(os.path.dirname(__file__), "..", "conf")
 

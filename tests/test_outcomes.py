@@ -14,11 +14,16 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image, ImageColor
 
+from hybridnav.checkpoint import save_checkpoint
 from hybridnav.config import world_settings
 from hybridnav.env.grid_env import DOWN, IDLE, LEFT, RIGHT, UP, GridNavEnv
 from hybridnav.evaluation import AStarFollower, Policy, evaluate, load_learned_policy, run_episodes
-from hybridnav.evaluation.metrics import EpisodeRecord, read_episodes_csv, summarize, wilson_interval
-from hybridnav.evaluation.outcomes import (
+from hybridnav.evaluation.report import OUTCOME_COLOURS, bar_chart, write_report
+from hybridnav.maps import parse_ascii_map
+from hybridnav.models import build_network
+from hybridnav.planning import astar
+from hybridnav.rollout.metrics import EpisodeRecord, read_episodes_csv, summarize, wilson_interval
+from hybridnav.rollout.outcomes import (
     ENTERED,
     LOST,
     NO_COLLISION,
@@ -36,11 +41,6 @@ from hybridnav.evaluation.outcomes import (
     episode_outcome,
     guidance_in_view,
 )
-from hybridnav.evaluation.report import OUTCOME_COLOURS, bar_chart, write_report
-from hybridnav.maps import parse_ascii_map
-from hybridnav.models import build_network
-from hybridnav.planning import astar
-from hybridnav.training.checkpoint import save_checkpoint
 from hybridnav.worlds import Worlds, make_world
 
 from conftest import CONF, compose_eval

@@ -9,6 +9,7 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 
+from hybridnav.checkpoint import load_checkpoint
 from hybridnav.env import make_env
 from hybridnav.models import action_spec
 from hybridnav.models.cnn import CNN
@@ -16,7 +17,6 @@ from hybridnav.models.mlp import MLP, fused_first_layers
 from hybridnav.models.precision import full_precision, set_precision
 from hybridnav.training import load_policy, train
 from hybridnav.training.algorithms import build_algorithm
-from hybridnav.training.checkpoint import load_checkpoint
 from hybridnav.training.config import run_settings
 
 from conftest import TINY_RUN, compose_cfg

@@ -18,9 +18,9 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from hybridnav.checkpoint import load_checkpoint, save_checkpoint
 from hybridnav.env import GridNavEnv
 from hybridnav.training import train
-from hybridnav.training.checkpoint import load_checkpoint, save_checkpoint
 
 from conftest import compose_cfg, settings
 

@@ -13,9 +13,9 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from hybridnav.checkpoint import load_checkpoint, load_policy
 from hybridnav.evaluation import evaluate
 from hybridnav.training import train
-from hybridnav.training.checkpoint import load_checkpoint, load_policy
 
 from conftest import compose_cfg, compose_eval
 

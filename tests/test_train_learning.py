@@ -12,9 +12,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from hybridnav.evaluation.runner import EvaluationSet
 from hybridnav.models import MLP
 from hybridnav.models.actors import greedy_policy
+from hybridnav.rollout.runner import EvaluationSet
 from hybridnav.training import load_policy, run_settings, train
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))

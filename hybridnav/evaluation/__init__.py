@@ -1,8 +1,10 @@
-"""Evaluation: policies (classical and learned), the episode runner, metrics, reports."""
+"""Evaluation: `eval.py` over seeded pools of worlds (:func:`evaluate`), its settings, reports and curves;
+the policies, the episode runner and the metrics it runs are :mod:`hybridnav.rollout`."""
 
 from hybridnav.evaluation.evaluate import build_policy, evaluate, load_learned_policy
-from hybridnav.evaluation.metrics import EpisodeRecord, summarize, wilson_interval
-from hybridnav.evaluation.policies import (
+from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings
+from hybridnav.rollout.metrics import EpisodeRecord, summarize, wilson_interval
+from hybridnav.rollout.policies import (
     AStarFollower,
     AStarReplan,
     FovReplanPolicy,
@@ -11,8 +13,7 @@ from hybridnav.evaluation.policies import (
     RandomPolicy,
     ReactivePolicy,
 )
-from hybridnav.evaluation.runner import RunResult, run_episodes
-from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings
+from hybridnav.rollout.runner import RunResult, run_episodes
 
 __all__ = [
     "AStarFollower",

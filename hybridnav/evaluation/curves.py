@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+
+from hybridnav.files import write_atomic
 
 TAG = "eval/success_rate"
 
@@ -61,16 +61,19 @@ def plot_curves(runs: dict[str, list[tuple[int, float]]], out: str | Path, title
     if title:
         ax.set_title(title)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out.parent)
-    os.close(fd)
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, out)
-    with open(out.with_suffix(".csv"), "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["label", "frames", TAG])
-        for label, points in runs.items():
-            writer.writerows([label, s, v] for s, v in points)
+    try:
+        write_atomic(out, lambda tmp: fig.savefig(tmp, format="png"))
+    finally:
+        plt.close(fig)
+
+    def write_csv(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["label", "frames", TAG])
+            for label, points in runs.items():
+                writer.writerows([label, s, v] for s, v in points)
+
+    write_atomic(out.with_suffix(".csv"), write_csv)
     return out
 
 

@@ -3,10 +3,10 @@
 :func:`evaluate` validates everything first (eval settings, the checkpoint, the env config, the map's
 free area), then runs ``eval.episodes`` episodes and writes, in ``output_dir``:
 
-* ``eval.json``: the metrics of :func:`hybridnav.evaluation.metrics.summarize` (with the outcome
+* ``eval.json``: the metrics of :func:`hybridnav.rollout.metrics.summarize` (with the outcome
   breakdown ``outcomes``) plus ``policy``, ``checkpoint``, ``actions`` (``greedy`` or ``sample`` for
   a learned policy, null for a classical one) and the resolved ``config`` the episodes ran under;
-* ``episodes.csv``: one row per episode (:data:`hybridnav.evaluation.metrics.CSV_COLUMNS`), its
+* ``episodes.csv``: one row per episode (:data:`hybridnav.rollout.metrics.CSV_COLUMNS`), its
   ``outcome`` class among them;
 * ``renders/episode_XXXX.gif`` and ``.png`` for the first ``eval.render`` episodes.
 
@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +29,15 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
+from hybridnav.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
 from hybridnav.config import ALGORITHMS, obs_shape, world_settings
 from hybridnav.env.grid_env import GridNavEnv
-from hybridnav.evaluation.metrics import format_table, summarize, write_episodes_csv
-from hybridnav.evaluation.policies import (
+from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
+from hybridnav.files import write_atomic
+from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
+from hybridnav.rendering import save_episode
+from hybridnav.rollout.metrics import format_table, summarize, write_episodes_csv
+from hybridnav.rollout.policies import (
     LEARNED,
     AStarFollower,
     AStarReplan,
@@ -44,11 +47,7 @@ from hybridnav.evaluation.policies import (
     RandomPolicy,
     ReactivePolicy,
 )
-from hybridnav.evaluation.runner import RunResult, run_episodes
-from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
-from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
-from hybridnav.rendering import save_episode
-from hybridnav.training.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
+from hybridnav.rollout.runner import RunResult, run_episodes
 
 
 def load_learned_policy(
@@ -102,19 +101,6 @@ def _plain(cfg: Any) -> dict[str, Any]:
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     return dict(cfg)
-
-
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """``write(tmp)`` to a temporary file next to ``path``, then ``os.replace`` it onto ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; these are ordinary output files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _chunks(episodes: int, pool_size: int) -> list[int]:

@@ -6,7 +6,7 @@ Usage::
 
 Each argument is an ``eval.json`` file or a folder searched recursively for them (a Hydra multirun
 folder). Writes ``<out>.md`` (the metrics table, then the outcome-breakdown table: the rate of each
-class of :data:`hybridnav.evaluation.outcomes.OUTCOMES` per policy) and ``<out>.png`` (a stacked bar
+class of :data:`hybridnav.rollout.outcomes.OUTCOMES` per policy) and ``<out>.png`` (a stacked bar
 of the outcome classes per policy, and the average reward). An ``eval.json`` written before outcomes
 were classified shows ``n/a`` in the breakdown.
 """
@@ -24,7 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from hybridnav.evaluation.outcomes import OUTCOMES  # noqa: E402
+from hybridnav.rollout.outcomes import OUTCOMES  # noqa: E402
 
 RATES = ("success_rate", "collision_rate", "timeout_rate")
 COLUMNS = (

@@ -23,8 +23,8 @@ from hybridnav.config import (
     fail,
     typed,
 )
-from hybridnav.evaluation.policies import LEARNED, POLICIES
 from hybridnav.resources import is_pretrained_name, pretrained_path
+from hybridnav.rollout.policies import LEARNED, POLICIES
 
 ENV_GROUPS = ("map", "env", "guidance", "reward", "fov")
 ACTIONS = ("greedy", "sample")  #: choices of ``eval.actions``

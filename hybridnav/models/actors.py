@@ -1,7 +1,7 @@
 """TorchRL modules around the networks: the PPO actor and critic, the DQN Q-actor, greedy policies.
 
 (What drives the robot in ``eval.py``, classical planners and these learned modules wrapped, is
-:mod:`hybridnav.evaluation.policies`.)
+:mod:`hybridnav.rollout.policies`.)
 
 Every module reads ``"observation"`` (B, 2*N_t, S, S) float from a tensordict; actions are ``int64``
 ids of shape (B,) as the env's ``Categorical(5)`` action spec expects. With ``action_mask=True`` (the

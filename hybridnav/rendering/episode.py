@@ -12,13 +12,13 @@ outcome, and a collision is marked by a red ring around the robot in the last fr
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+
+from hybridnav.files import write_atomic
 
 FREE = (245, 245, 245)
 STATIC = (45, 45, 50)
@@ -224,13 +224,4 @@ def save_episode(
 
 def _save_atomic(image: Image.Image, path: str | Path, **options) -> None:
     """``image.save(path, **options)`` through a temporary file in the same directory and ``os.replace``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            image.save(fh, **options)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a picture is an ordinary output file
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda tmp: image.save(tmp, **options))

@@ -1,6 +1,6 @@
 """Training-episode statistics from collected batches (the ``train/*`` scalars): :class:`EpisodeTracker`.
 
-Not the evaluation's metrics (:mod:`hybridnav.evaluation.metrics`), which score whole evaluation episodes
+Not the evaluation's metrics (:mod:`hybridnav.rollout.metrics`), which score whole evaluation episodes
 from the runner's records; these follow the training envs across collector batches.
 """
 

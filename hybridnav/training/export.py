@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hybridnav.training.checkpoint import load_checkpoint, network_from_checkpoint, save_checkpoint
+from hybridnav.checkpoint import load_checkpoint, network_from_checkpoint, save_checkpoint
 
 KEPT = (
     "format",

@@ -20,21 +20,21 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from hybridnav.config import obs_shape
-from hybridnav.env import GridNavEnv
-from hybridnav.evaluation.policies import LearnedPolicy
-from hybridnav.evaluation.runner import EvaluationSet
-from hybridnav.models import action_spec
-from hybridnav.models.precision import full_precision
-from hybridnav.rendering import render_episode_image
-from hybridnav.training import imitation, run_state
-from hybridnav.training.algorithms import build_algorithm
-from hybridnav.training.checkpoint import (
+from hybridnav.checkpoint import (
     FORMAT_VERSION,
     IMPLICIT_DEFAULTS,
     load_checkpoint,
     save_checkpoint,
 )
+from hybridnav.config import obs_shape
+from hybridnav.env import GridNavEnv
+from hybridnav.models import action_spec
+from hybridnav.models.precision import full_precision
+from hybridnav.rendering import render_episode_image
+from hybridnav.rollout.policies import LearnedPolicy
+from hybridnav.rollout.runner import EvaluationSet
+from hybridnav.training import imitation, run_state
+from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError

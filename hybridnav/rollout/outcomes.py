@@ -26,7 +26,7 @@ Every episode gets exactly one class, in this order of precedence:
 Lost goes before stuck: a robot that sees no guidance has nothing to follow, whatever it does.
 
 Everything here is a pure function of tensors, batched over envs; the episode runner
-(:mod:`hybridnav.evaluation.runner`) feeds it the env's state before and after each step.
+(:mod:`hybridnav.rollout.runner`) feeds it the env's state before and after each step.
 """
 
 from __future__ import annotations

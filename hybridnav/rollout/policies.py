@@ -29,7 +29,7 @@ from hybridnav.maps.cells import cell_to_rc
 from hybridnav.planning.astar import astar
 
 CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
-#: the learned policies: one per learner family of :data:`~hybridnav.training.algorithms.ALGORITHMS` (``ppo``
+#: the learned policies: one per learner family of :data:`~hybridnav.config.ALGORITHMS` (``ppo``
 #: runs ``ppo`` and ``ppo_paper`` checkpoints, ``dqn`` runs ``dqn`` ones)
 LEARNED = tuple(dict.fromkeys(spec.family for spec in ALGORITHMS.values()))
 POLICIES = CLASSICAL + LEARNED

@@ -6,7 +6,7 @@ Definitions, over the N evaluated episodes (the README's "Evaluation" section re
 * ``collision_rate``: episodes with at least one collision / N (with ``env.collision_ends_episode``
   a collision ends the episode, so success, collision and timeout partition the episodes).
 * ``timeout_rate``: episodes cut by the step limit (truncated) / N.
-* ``outcomes``: for each class of :data:`hybridnav.evaluation.outcomes.OUTCOMES` (success, the kind
+* ``outcomes``: for each class of :data:`hybridnav.rollout.outcomes.OUTCOMES` (success, the kind
   of the first collision, or the kind of timeout; one class per episode, see that module), its
   ``count``, ``rate`` = count / N and the rate's ``ci95``. The classes partition the episodes; with
   ``env.collision_ends_episode`` the collision classes sum to ``collision_rate`` and the timeout
@@ -31,7 +31,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from hybridnav.evaluation.outcomes import (
+from hybridnav.rollout.outcomes import (
     COLLISION_OUTCOMES,
     OUTCOMES,
     STUCK_MAX_CELLS,
@@ -52,7 +52,7 @@ class EpisodeRecord:
     success: bool  #: reached the goal
     collision: bool  #: collided at least once
     timeout: bool  #: cut by the step limit
-    outcome: str  #: why it ended, one of :data:`~hybridnav.evaluation.outcomes.OUTCOMES`
+    outcome: str  #: why it ended, one of :data:`~hybridnav.rollout.outcomes.OUTCOMES`
     steps: int  #: robot steps taken
     optimal_length: int  #: moves on the static shortest path (the guidance), L
     manhattan: int  #: |start - goal|_1

@@ -6,15 +6,15 @@ runner resets envs one at a time as they finish and never draws past the end of 
 every policy and every ``eval.num_envs``. (What differs between policies are the obstacles'
 wait-or-reverse draws, which depend on how long each episode lasts.)
 
-Each record names the episode's outcome class (:mod:`hybridnav.evaluation.outcomes`): the runner
+Each record names the episode's outcome class (:mod:`hybridnav.rollout.outcomes`): the runner
 keeps, per env, the kind of its first collision (from the env's state before and after the step)
-and a ring buffer of the robot's last :data:`~hybridnav.evaluation.outcomes.STUCK_WINDOW` cells, all
+and a ring buffer of the robot's last :data:`~hybridnav.rollout.outcomes.STUCK_WINDOW` cells, all
 batched tensor work; when an episode ends it checks whether guidance is in view and classifies.
 It reads the env only through its outputs and its read-only state view (:meth:`GridNavEnv.state`).
 
 It is the one episode runner: ``eval.py`` (:func:`hybridnav.evaluation.evaluate`) runs it over its
 pools, and training's periodic evaluation runs it over a fixed :class:`EvaluationSet`; both score the
-records with :func:`hybridnav.evaluation.metrics.summarize`.
+records with :func:`hybridnav.rollout.metrics.summarize`.
 """
 
 from __future__ import annotations
@@ -29,8 +29,10 @@ import torch
 from hybridnav.config import WorldSettings
 from hybridnav.env.grid_env import MOVES, GridNavEnv
 from hybridnav.env.state import EnvState
-from hybridnav.evaluation.metrics import EpisodeRecord, summarize
-from hybridnav.evaluation.outcomes import (
+from hybridnav.maps.cells import cell_to_rc
+from hybridnav.rendering import EpisodeTrace
+from hybridnav.rollout.metrics import EpisodeRecord, summarize
+from hybridnav.rollout.outcomes import (
     NO_COLLISION,
     OUTCOMES,
     STUCK_WINDOW,
@@ -39,9 +41,7 @@ from hybridnav.evaluation.outcomes import (
     episode_outcome,
     guidance_in_view,
 )
-from hybridnav.evaluation.policies import LearnedPolicy, Policy
-from hybridnav.maps.cells import cell_to_rc
-from hybridnav.rendering import EpisodeTrace
+from hybridnav.rollout.policies import LearnedPolicy, Policy
 from hybridnav.worlds import Worlds
 
 
@@ -54,7 +54,7 @@ class RunResult:
     policy_seconds: float = 0.0  # decision time charged to the episodes' steps (see run_episodes)
 
     def metrics(self) -> dict[str, Any]:
-        """:func:`~hybridnav.evaluation.metrics.summarize` of these episodes (what ``eval.json`` holds)."""
+        """:func:`~hybridnav.rollout.metrics.summarize` of these episodes (what ``eval.json`` holds)."""
         return summarize(self.records, self.policy_seconds)
 
 
@@ -93,7 +93,7 @@ def run_episodes(
         progress: optional ``tqdm`` bar, advanced by one per finished episode.
 
     Raises:
-        RuntimeError: the env reports a collision that :func:`~hybridnav.evaluation.outcomes.collision_kind`
+        RuntimeError: the env reports a collision that :func:`~hybridnav.rollout.outcomes.collision_kind`
             cannot explain from its state before and after the step (the env's contract changed).
 
     ``RunResult.policy_seconds`` is the wall time of the policy's decisions for the episodes' steps:
@@ -284,7 +284,7 @@ class EvaluationSet:
     def run(self, policy: Policy | torch.nn.Module, *, record: int = 0, name: str = "learned") -> RunResult:
         """All the episodes of the set under ``policy``: a :class:`Policy`, or a TensorDict module reading
         ``"observation"`` (and ``"action_mask"``) and writing ``"action"``, run greedily as a
-        :class:`~hybridnav.evaluation.policies.LearnedPolicy` named ``name``. ``record``: keep the
+        :class:`~hybridnav.rollout.policies.LearnedPolicy` named ``name``. ``record``: keep the
         traces of the first ``record`` episodes."""
         if not isinstance(policy, Policy):
             policy = LearnedPolicy(policy, name)

@@ -3,7 +3,7 @@
 Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing that can run code):
 
 * ``"format"``: :data:`FORMAT_VERSION`;
-* ``"algo"``: the algorithm's name, a key of :data:`hybridnav.training.algorithms.ALGORITHMS`
+* ``"algo"``: the algorithm's name, a key of :data:`hybridnav.config.ALGORITHMS`
   (``"ppo"``, ``"ppo_paper"`` or ``"dqn"``);
 * ``"model"``: ``state_dict`` of the actor network (PPO) or the online Q-network (DQN), a
   :class:`hybridnav.models.MLP`;
@@ -19,8 +19,6 @@ Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing tha
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +26,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hybridnav.config import ALGORITHMS, EnvSettings, FovSettings, GuidanceSettings, PPOSettings
+from hybridnav.files import write_atomic
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 from hybridnav.resources import pretrained_path
 
@@ -49,20 +48,7 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
 
     A reader never sees a half-written file, and a crash mid-write leaves the previous file intact.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a checkpoint is an ordinary output file
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, lambda tmp: torch.save(payload, tmp))
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
