@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hybridnav.training.checkpoint import load_checkpoint
+from hybridnav.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 # Two batches on a 10x10 map per trial, one greedy evaluation at the end: a few seconds a trial.
