@@ -161,6 +161,9 @@ class TrainSettings:
     #: checkpoint to continue from (same experiment config required), or auto: this run directory's own
     #: checkpoints/last.pt when it exists (continued in place), else a fresh start
     resume: str | None = None
+    #: DQN: store the replay buffer in checkpoints/last.pt, so a resumed run continues exactly (its size on
+    #: disk: docs/training.md)
+    save_replay_buffer: bool = False
     imitation: str | None = None  #: expert for an imitation warm start before PPO (None: from scratch)
 
 

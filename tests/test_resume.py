@@ -20,7 +20,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from hybridnav.checkpoint import load_checkpoint, save_checkpoint
 from hybridnav.env import GridNavEnv
-from hybridnav.training import train
+from hybridnav.training import run_state, train
+from hybridnav.training.config import run_settings
 
 from conftest import compose_cfg, settings
 
@@ -33,7 +34,6 @@ RUN = [
     "map.pool_reuse=2",
     "train.num_envs=8",
     "train.frames_per_batch=256",
-    "algo.minibatch_size=128",
     "train.eval_every=512",
     "train.eval_episodes=4",
     "train.checkpoint_every=256",
@@ -60,8 +60,12 @@ def max_weight_difference(a: dict, b: dict) -> float:
     return max((a[n][k].float() - b[n][k].float()).abs().max().item() for n in nets for k in a[n])
 
 
+PPO = ["algo.minibatch_size=128"]
+
+
 def run(run_dir: Path, total_frames: int, *extra: str):
-    return train(compose_cfg(*RUN, f"train.total_frames={total_frames}", *extra), run_dir)
+    algo = [] if "algo=dqn" in extra else PPO
+    return train(compose_cfg(*RUN, *algo, f"train.total_frames={total_frames}", *extra), run_dir)
 
 
 @pytest.fixture(scope="module")
@@ -167,6 +171,37 @@ def test_a_resume_with_another_env_count_is_not_exact_and_says_why(tmp_path, cap
     assert "train.num_envs=8 (now 16)" in caplog.text
 
 
+DQN = [
+    "algo=dqn",
+    "algo.batch_size=32",
+    "algo.learning_starts=256",
+    "algo.buffer_size=1024",
+    "algo.updates_per_batch=4",
+    "algo.target_update_interval=3",  # copies between checkpoints: the copy counter must carry over
+    "algo.eps_frames=2048",
+    "train.eval_every=0",
+]
+
+
+def test_dqn_with_its_replay_buffer_saved_resumes_bit_identical(tmp_path):
+    """With train.save_replay_buffer a DQN run stopped after 2 batches and resumed ends as the 4
+    uninterrupted batches (online and target network); without it the resume says it is not exact."""
+    run(tmp_path / "straight", 1024, *DQN)
+    run(tmp_path / "resumed", 512, *DQN, "train.save_replay_buffer=true")
+    stored = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    assert len(stored["replay_buffer"]["_storage"]["_storage"]["observation"]) == 1024
+    assert "replay_buffer" not in load_checkpoint(tmp_path / "resumed" / "checkpoints" / "best.pt")
+    run(tmp_path / "resumed", 1024, *DQN, "train.save_replay_buffer=true")
+    a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    for net in ("model", "target_model"):
+        assert all(torch.equal(a[net][k], b[net][k]) for k in a[net]), net
+    assert scalars(tmp_path / "straight")["loss/td"] == scalars(tmp_path / "resumed")["loss/td"]
+    del stored["replay_buffer"]  # as written without train.save_replay_buffer
+    why = run_state.why_not_exact(stored, run_settings(stored["config"]))
+    assert why == "its DQN replay buffer is not stored (train.save_replay_buffer=false); it refills"
+
+
 @pytest.mark.parametrize("prefetch_thread", [False, True], ids=["prefetch-sync", "prefetch-thread"])
 def test_env_run_state_continues_the_same_rollout(prefetch_thread):
     """An env restored from run_state() (into an env built with another seed) steps and resets exactly as
@@ -237,7 +272,7 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_ends_as_the_unint
     weights and logged scalars of an uninterrupted run, learning-rate annealing included."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     sweep = tmp_path / "sweep"
-    overrides = [*RUN, "algo.anneal_lr=true", "train.total_frames=2048", "train.eval_every=1024",
+    overrides = [*RUN, *PPO, "algo.anneal_lr=true", "train.total_frames=2048", "train.eval_every=1024",
                  "train.checkpoint_every=1024", "train.log_every=256"]  # fmt: skip
     cmd = [sys.executable, "train.py", "-m", "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"]
     proc = subprocess.Popen([*cmd, *overrides], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -132,7 +132,15 @@ class DQN:
             "optimizer": self.optimizer.state_dict(),
             "exploration": self.egreedy.state_dict(),
             "frames_seen": self.frames_seen,
+            "target_updates": getattr(self.target_updater, "counter", 0),  # HardUpdate: steps since a copy
         }
+
+    def replay_state(self) -> dict[str, Any]:
+        """The replay buffer (storage, write position, sampler) as plain tensors and containers."""
+        return self.buffer.state_dict()
+
+    def load_replay_state(self, state: dict[str, Any]) -> None:
+        self.buffer.load_state_dict(state)
 
     def load_state_dict(self, payload: dict[str, Any]) -> None:
         self.q_net.load_state_dict(payload["model"])
@@ -140,3 +148,5 @@ class DQN:
         self.optimizer.load_state_dict(payload["optimizer"])
         self.egreedy.load_state_dict(payload["exploration"])
         self.frames_seen = int(payload.get("frames_seen", 0))
+        if isinstance(self.target_updater, HardUpdate):
+            self.target_updater.counter = int(payload.get("target_updates", 0))

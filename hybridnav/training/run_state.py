@@ -21,6 +21,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
+from hybridnav.training.algorithms import ALGORITHMS
 from hybridnav.training.config import RunSettings
 from hybridnav.training.episode_stats import EpisodeTracker
 
@@ -54,6 +55,8 @@ def why_not_exact(payload: dict[str, Any], settings: RunSettings) -> str | None:
                if stored.get(k) != getattr(now, k)]  # fmt: skip
     if changed:
         return "the stored in-flight episodes do not fit this run: " + ", ".join(changed)
+    if ALGORITHMS[payload["algo"]].family == "dqn" and "replay_buffer" not in payload:
+        return "its DQN replay buffer is not stored (train.save_replay_buffer=false); it refills"
     if int(payload["run_state"].get("version", 0)) != VERSION:
         return f"its run state has version {payload['run_state'].get('version')}, this code reads {VERSION}"
     return None

@@ -212,11 +212,14 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     )
     algo = build_algorithm(settings, shape, action_spec(device), device)
     frames, batches, best, last_eval = 0, 0, None, None
+    save_replay = t.save_replay_buffer and hasattr(algo, "replay_state")  # DQN's buffer in last.pt
     exact = False  # continue the stored episodes in flight (the checkpoint's run state)
     if resume is not None:
         algo.load_state_dict(resume)
         frames, batches = int(resume["frames"]), int(resume.get("batches", 0))
         best = resume.get("best_eval_success")
+        if "replay_buffer" in resume:
+            algo.load_replay_state(resume["replay_buffer"])
         why_not = run_state.why_not_exact(resume, settings)
         exact = why_not is None
         if not exact:  # fresh worlds, reproducible from the checkpoint's RNG state
@@ -225,7 +228,10 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             env_seed = int(torch.randint(2**31 - 1, (1,)))
         log.info("resumed from %s at frame %d%s", plan.path, frames, " in place" if plan.in_place else "")
 
-    def payload() -> dict[str, Any]:
+    def payload(last: bool = False) -> dict[str, Any]:
+        """The checkpoint; ``last``: last.pt, which also holds the replay buffer with
+        ``train.save_replay_buffer`` (best.pt never does)."""
+        replay = {"replay_buffer": algo.replay_state()} if last and save_replay else {}
         return {
             "format": FORMAT_VERSION,
             "algo": settings.algo.name,
@@ -235,6 +241,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             "batches": batches,
             "best_eval_success": best,
             "run_state": run_state.capture(collector, tracker),
+            **replay,
             "obs_shape": shape,
             "num_actions": 5,
             "rng": {
@@ -335,7 +342,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                 if next_ckpt is not None and frames >= next_ckpt:
                     next_ckpt += t.checkpoint_every * math.ceil((frames - next_ckpt + 1) / t.checkpoint_every)
                     run_log.flush()  # every point up to the checkpoint's frame is on disk before it
-                    save_checkpoint(last_path, payload())
+                    save_checkpoint(last_path, payload(last=True))
                 run_log.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
                 if stop:
                     stopped_by = stop.signal_name
@@ -344,7 +351,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             if stopped_by is None:
                 evaluate()
             run_log.flush()
-            save_checkpoint(last_path, payload())
+            save_checkpoint(last_path, payload(last=True))
     finally:
         collector.shutdown()
         evaluator.close()
