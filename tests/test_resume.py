@@ -76,6 +76,14 @@ def straight(tmp_path_factory) -> Path:
     return run_dir
 
 
+@pytest.fixture(scope="module")
+def half(tmp_path_factory) -> Path:
+    """The same run stopped after 2 batches (copy it before continuing it)."""
+    run_dir = tmp_path_factory.mktemp("half")
+    run(run_dir, 512)
+    return run_dir
+
+
 def test_resume_auto_continues_in_place_in_one_event_stream(tmp_path):
     """resume=auto starts fresh in an empty run dir, then continues from its last.pt in the same dir:
     each step is logged once, even the steps a stopped run logged after its last checkpoint."""
@@ -126,11 +134,11 @@ def test_resume_auto_in_place_keeps_one_row_per_step_in_csv_logs(tmp_path):
     assert steps == [256, 512, 768, 1024]
 
 
-def test_a_run_stopped_at_a_batch_boundary_and_resumed_is_bit_identical(tmp_path, straight):
+def test_a_run_stopped_at_a_batch_boundary_and_resumed_is_bit_identical(tmp_path, straight, half):
     """2 batches, stop, resume to 4 (in place): the same weights, optimizer state and logged scalars as
     the 4 uninterrupted batches, over pool replacements with episodes in flight."""
     run_dir = tmp_path / "resumed"
-    run(run_dir, 512)
+    shutil.copytree(half, run_dir)
     stopped = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     assert stopped["run_state"]["env"]["pool"]["kept"] is not None  # in-flight worlds of an earlier pool
     run(run_dir, 1024)
@@ -146,12 +154,10 @@ def test_a_run_stopped_at_a_batch_boundary_and_resumed_is_bit_identical(tmp_path
         assert logged_a[tag] == logged_b[tag], tag
 
 
-def test_a_checkpoint_without_run_state_resumes_with_fresh_worlds(tmp_path, straight, caplog):
+def test_a_checkpoint_without_run_state_resumes_with_fresh_worlds(tmp_path, straight, half, caplog):
     """A checkpoint from before run states (or from collector=multi) still resumes, not exactly, and the
     log says why."""
-    first = tmp_path / "first"
-    run(first, 512)
-    old = load_checkpoint(first / "checkpoints" / "last.pt")
+    old = load_checkpoint(half / "checkpoints" / "last.pt")
     del old["run_state"]
     save_checkpoint(tmp_path / "old.pt", old)
     with caplog.at_level(logging.WARNING, logger="hybridnav.train"):
@@ -163,12 +169,12 @@ def test_a_checkpoint_without_run_state_resumes_with_fresh_worlds(tmp_path, stra
     assert max_weight_difference(a, b) > 0.0  # fresh worlds: another run from frame 512 on
 
 
-def test_a_resume_with_another_env_count_is_not_exact_and_says_why(tmp_path, caplog):
-    run(tmp_path / "first", 256, "train.eval_every=0")
-    ckpt = tmp_path / "first" / "checkpoints" / "last.pt"
-    with caplog.at_level(logging.WARNING, logger="hybridnav.train"):
-        run(tmp_path / "second", 512, "train.num_envs=16", "train.eval_every=0", f"train.resume={ckpt}")
-    assert "train.num_envs=8 (now 16)" in caplog.text
+def test_a_resume_with_another_env_count_is_not_exact_and_says_why(half):
+    payload = load_checkpoint(half / "checkpoints" / "last.pt")
+    assert run_state.why_not_exact(payload, run_settings(payload["config"])) is None
+    config = {**payload["config"], "train": {**payload["config"]["train"], "num_envs": 16}}
+    why = run_state.why_not_exact(payload, run_settings(config))
+    assert why == "the stored in-flight episodes do not fit this run: train.num_envs=8 (now 16)"
 
 
 DQN = [
