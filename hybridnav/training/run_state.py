@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
-from hybridnav.training.algorithms import ALGORITHMS
+from hybridnav.config import ALGORITHMS
 from hybridnav.training.config import RunSettings
 from hybridnav.training.episode_stats import EpisodeTracker
 
