@@ -5,6 +5,7 @@ All metadata lives in pyproject.toml; this file only adds the copy step to ``bui
 finds the same files (:mod:`hybridnav.resources`). An editable install reads the repository's folders.
 """
 
+import shutil
 from pathlib import Path
 
 from setuptools import setup
@@ -21,13 +22,15 @@ class BuildPyWithData(build_py):
         super().run()
         if self.editable_mode:  # an editable install reads the repository's folders
             return
+        data = Path(self.build_lib) / "hybridnav" / "_data"
+        shutil.rmtree(data, ignore_errors=True)  # a file deleted from conf/ or models/ leaves no stale copy
         for folder, patterns in SHIPPED.items():
             source = ROOT / folder
             if not source.is_dir():
                 raise FileNotFoundError(f"{source} is missing: the wheel ships it")
             for pattern in patterns:
                 for path in sorted(source.rglob(pattern)):
-                    target = Path(self.build_lib) / "hybridnav" / "_data" / path.relative_to(ROOT)
+                    target = data / path.relative_to(ROOT)
                     self.mkpath(str(target.parent))
                     self.copy_file(str(path), str(target))
 
