@@ -12,6 +12,7 @@ from tensordict import TensorDict
 
 import hybridnav
 from hybridnav.evaluation import evaluate
+from hybridnav.resources import is_pretrained_name
 from hybridnav.training import load_policy
 
 from conftest import CONF, ROOT
@@ -91,3 +92,17 @@ def test_eval_takes_a_shipped_model_by_name(tmp_path):
     with pytest.raises(ValueError, match="'checkpoint': unknown pretrained model 'hybird'; available"):
         evaluate(cfg, tmp_path / "bad", echo=False)
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize(
+    "value, is_name",
+    [
+        ("hybrid", True),
+        ("no_guidance", True),
+        ("models/hybrid.pt", False),
+        ("hybrid.pt", False),
+        ("./hybrid", False),
+    ],
+)
+def test_a_checkpoint_value_without_folder_or_suffix_is_a_name(value, is_name):
+    assert is_pretrained_name(value) is is_name
