@@ -4,9 +4,9 @@
 ``python train.py env=dynamic guidance=off`` composes (without the ``hydra`` node), and
 ``hybridnav.compose(["policy=astar_replan"], config_name="eval")`` the one of ``eval.py``.
 
-The config tree is the repository's ``conf/``, next to the ``hybridnav/`` package (an editable install,
-``pip install -e .``, or a clone on ``sys.path``). Hydra is imported on the first call only, so
-``import hybridnav`` stays light.
+The config tree is the repository's ``conf/``: read there from a clone or an editable install
+(``pip install -e .``), and from the package's copy after a regular install (:mod:`hybridnav.resources`).
+Hydra is imported on the first call only, so ``import hybridnav`` stays light.
 """
 
 from __future__ import annotations
@@ -16,23 +16,24 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from hybridnav.resources import shipped_dir
+
 # The version_base of the entry points (train.py, eval.py): Hydra 1.3 defaults, no deprecation warnings.
 VERSION_BASE = "1.3"
 
 
 def find_config_dir() -> Path:
-    """The absolute path of the project's Hydra config tree (``<repository>/conf``).
+    """The absolute path of the project's Hydra config tree: the installed package's copy, else the clone's.
 
-    Raises ``FileNotFoundError`` when it is not there, e.g. after a non-editable ``pip install .``,
-    which installs the package without ``conf/``.
+    A regular install reads ``hybridnav/_data/conf`` (the wheel's copy of the repository's ``conf/``), a
+    clone or an editable install the repository's ``conf/`` (:func:`hybridnav.resources.shipped_dir`).
+
+    Raises:
+        FileNotFoundError: the tree or its ``config.yaml`` is missing (names the place looked at).
     """
-    path = Path(__file__).resolve().parent.parent / "conf"
+    path = shipped_dir("conf")
     if not (path / "config.yaml").is_file():
-        raise FileNotFoundError(
-            f"hybridnav's config tree was not found at {path} (expected {path / 'config.yaml'}): "
-            "compose() reads the repository's conf/, next to the hybridnav/ package; install from a "
-            'clone with pip install -e ".[dev]", or pass config_dir=<the conf folder>'
-        )
+        raise FileNotFoundError(f"hybridnav's config tree at {path} has no config.yaml; reinstall hybridnav")
     return path
 
 
