@@ -25,7 +25,7 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from hybridnav.config import ALGORITHMS, EnvSettings, FovSettings, GuidanceSettings, PPOSettings
+from hybridnav.config import ALGORITHMS, EnvSettings, FovSettings, GuidanceSettings, PPOSettings, flatten
 from hybridnav.files import write_atomic
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 from hybridnav.resources import pretrained_path
@@ -41,6 +41,34 @@ IMPLICIT_DEFAULTS = {
     "algo.ortho_init": PPOSettings.ortho_init,
 }
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
+#: What a model's inputs mean besides their shape: the actor reads ``"action_mask"`` exactly when it was
+#: trained with one, and the observation's values and guidance change meaning with these keys.
+INPUT_KEYS = ("env.action_mask", "fov.moving_value", "guidance.replan")
+
+
+def config_differences(
+    stored: dict[str, Any],
+    current: dict[str, Any],
+    keys: tuple[str, ...] | None = None,
+    skip_nodes: tuple[str, ...] = (),
+) -> list[tuple[str, Any, Any]]:
+    """The one config-compatibility check: ``(key, stored value, current value)`` for every dotted key
+    (of ``keys``, or all of them outside ``skip_nodes``) whose value differs between a checkpoint's stored
+    config and ``current``, sorted by key. A key one side lacks reads as its :data:`IMPLICIT_DEFAULTS`
+    value (a checkpoint written before the key existed), else as ``"<unset>"``."""
+
+    def flat(config: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in flatten(config).items() if k.split(".")[0] not in skip_nodes}
+        return {k: v for k, v in out.items() if keys is None or k in keys}
+
+    then, now = flat(stored), flat(current)
+    names = set(then) | set(now) | set(keys or ())
+    filled = [(k, then.get(k, _implicit(k)), now.get(k, _implicit(k))) for k in names]
+    return sorted((k, a, b) for k, a, b in filled if a != b)
+
+
+def _implicit(key: str) -> Any:
+    return IMPLICIT_DEFAULTS.get(key, "<unset>")
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:

@@ -428,6 +428,18 @@ def config_node(cfg: Any, name: str) -> dict:
     return dict(node)
 
 
+def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dict -> ``{"a.b": value}`` with TensorBoard-friendly values (lists and None as str)."""
+    out: dict[str, Any] = {}
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out.update(flatten(v, f"{prefix}{k}."))
+        return out
+    key = prefix[:-1]
+    out[key] = node if isinstance(node, (bool, int, float, str)) else str(node)
+    return out
+
+
 def typed(cls: type[T], key: str, node: Any) -> T:
     """The config node ``key`` (a mapping, a ``DictConfig`` or None) as a ``cls``, checked against the same
     schema Hydra uses: unknown keys and values of the wrong type raise ``ValueError`` naming the key."""

@@ -15,8 +15,9 @@ from hybridnav.evaluation import evaluate
 from hybridnav.evaluation.report import main as report_main
 from hybridnav.evaluation.settings import merge_env_config
 from hybridnav.rollout.metrics import read_episodes_csv
+from hybridnav.training import train
 
-from conftest import compose_eval
+from conftest import compose_cfg, compose_eval
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_MAP = ("map.height=10", "map.width=10")
@@ -30,10 +31,10 @@ def run_cli(script: str, *args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    """A tiny PPO checkpoint, trained by train.py (two updates on 10 x 10 maps)."""
+    """A tiny PPO checkpoint, trained in process (two updates on 10 x 10 maps; train.py's own contract
+    is tested in test_train.py)."""
     run_dir = tmp_path_factory.mktemp("train")
-    proc = run_cli(
-        "train.py",
+    overrides = [
         "train.total_frames=512",
         "train.num_envs=8",
         "train.frames_per_batch=256",
@@ -44,9 +45,8 @@ def checkpoint(tmp_path_factory) -> Path:
         "algo.minibatch_size=64",
         "map.pool_size=16",
         *TINY_MAP,
-        f"hydra.run.dir={run_dir}",
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    ]
+    train(compose_cfg(*overrides), run_dir)
     path = run_dir / "checkpoints" / "last.pt"
     assert path.is_file()
     return path

@@ -25,11 +25,11 @@ SMALL = (
 )
 
 
-def cloned_success(lr: float) -> tuple[float, dict]:
+def cloned_success(lr: float, rounds: int = 2, frames: int = 16_384, epochs: int = 4) -> tuple[float, dict]:
     settings = run_settings(compose_cfg(*SMALL))
     torch.manual_seed(0)
     net = MLP((6, 15, 15), 5, hidden=128)
-    im = ImitationSettings(rounds=2, frames_per_round=16_384, epochs=4, num_envs=128, lr=lr)
+    im = ImitationSettings(rounds=rounds, frames_per_round=frames, epochs=epochs, num_envs=128, lr=lr)
     stats = warm_start(net, "fov_replan", im, settings.world, seed=0, device=torch.device("cpu"))
     evaluator = EvaluationSet(settings.world, 64, seed=777)
     return evaluator.run(greedy_policy(net)).metrics()["success_rate"], stats
@@ -41,7 +41,8 @@ def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():
     # 33k states are far from converged (the shipped recipe uses 800k), but the signal is clear
     assert stats["imitation/accuracy"] > 0.75
     assert success >= 0.4, f"greedy success {success:.1%} after cloning"
-    frozen, stats = cloned_success(1e-9)
+    # the negative control: the same warm start with a near-zero step size, on one short round
+    frozen, stats = cloned_success(1e-9, rounds=1, frames=4096, epochs=1)
     assert stats["imitation/accuracy"] < 0.4
     assert frozen < 0.1, f"greedy success {frozen:.1%} with a near-zero learning rate"
 

@@ -24,8 +24,8 @@ A phase is set by giving the obstacle its ping-pong trajectory unrolled from tha
 is longer than an episode, so the obstacle never reaches its end. ``env.p_wait=1``: an obstacle that
 the robot blocks waits, so it never turns back and leaves its unrolled trajectory.
 
-The learning run takes about 10 s on one thread (100k frames); with ``algo.lr=1e-9`` the same run
-stays at the untrained policy's level. Fails when learning is broken or when the observation or the
+The learning run trains for 100k frames on one thread; with ``algo.lr=1e-9`` the run stays at the
+untrained policy's level. Fails when learning is broken or when the observation or the
 collision signal does not carry the obstacles' motion.
 """
 
@@ -173,5 +173,9 @@ def test_ppo_learns_to_wait_for_crossing_obstacles(worlds, tmp_path):
 
 
 def test_ppo_with_a_near_zero_learning_rate_does_not_learn_to_cross(worlds, tmp_path):
-    result = train(compose_cfg(*TRAIN_OVERRIDES, "algo.lr=1e-9"), tmp_path / "run", worlds=worlds)
+    """The negative control: the same run (trainer, greedy evaluation on the 216 worlds) with a
+    near-zero step size stays at the untrained policy's level; one batch (16 updates) shows it."""
+    cfg = compose_cfg(*TRAIN_OVERRIDES, "algo.lr=1e-9", "train.total_frames=2048")
+    result = train(cfg, tmp_path / "run", worlds=worlds)
+    assert result.frames == 2048
     assert result.last_eval_success <= 0.5, f"greedy success {result.last_eval_success:.1%} without learning"

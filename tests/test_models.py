@@ -236,3 +236,12 @@ def test_cnn_trains_end_to_end_and_its_checkpoint_loads(tmp_path, algo):
     td = policy(env.reset())
     assert td["action"].shape == (4,)
     env.step(td)
+
+
+def test_the_masked_argmax_picks_the_best_allowed_action():
+    from hybridnav.models.actors import masked_argmax
+
+    scores = torch.tensor([[1.0, 5.0, 3.0], [4.0, 0.0, 2.0]])
+    assert masked_argmax(scores).tolist() == [1, 0]
+    mask = torch.tensor([[True, False, True], [False, True, True]])
+    assert masked_argmax(scores, mask).tolist() == [2, 2]

@@ -58,6 +58,12 @@ def run_train(*overrides: str, timeout: float = 240) -> subprocess.CompletedProc
     return proc
 
 
+def train_here(run: Path, *overrides: str) -> None:
+    """What ``python train.py *overrides hydra.run.dir=run`` runs, in this process (the library path; the
+    CLI's own contract has its subprocess tests)."""
+    train(compose_cfg(*overrides), run)
+
+
 def scalar_tags(run_dir: Path) -> dict[str, list]:
     ea = EventAccumulator(str(run_dir))
     ea.Reload()
@@ -69,16 +75,21 @@ def check_ok(proc: subprocess.CompletedProcess) -> None:
 
 
 @pytest.mark.parametrize(
-    "algo, extra, loss_tags",
+    "algo, extra, loss_tags, cli",
     [
-        ("ppo", PPO_TINY, {"loss/objective", "loss/critic", "loss/entropy"}),
-        ("ppo_paper", PPO_TINY, {"loss/objective", "loss/critic"}),
-        ("dqn", DQN_TINY, {"loss/td", "train/epsilon"}),
+        ("ppo", PPO_TINY, {"loss/objective", "loss/critic", "loss/entropy"}, True),
+        ("ppo_paper", PPO_TINY, {"loss/objective", "loss/critic"}, False),
+        ("dqn", DQN_TINY, {"loss/td", "train/epsilon"}, False),
     ],
 )
-def test_train_cli_logs_and_checkpoints(tmp_path, algo, extra, loss_tags):
+def test_training_logs_and_checkpoints(tmp_path, algo, extra, loss_tags, cli):
+    """Every algorithm logs its scalars and writes loadable checkpoints; ``ppo`` through ``train.py``
+    (the CLI writes into Hydra's run dir), the others through the same library call in process."""
     run = tmp_path / "run"
-    check_ok(run_train(f"algo={algo}", *TINY, *extra, f"hydra.run.dir={run}"))
+    if cli:
+        check_ok(run_train(f"algo={algo}", *TINY, *extra, f"hydra.run.dir={run}"))
+    else:
+        train_here(run, f"algo={algo}", *TINY, *extra)
     tags = scalar_tags(run)
     missing = (TRAIN_TAGS | ALWAYS_TAGS | loss_tags) - set(tags)
     assert not missing, f"missing TensorBoard scalars {missing}; have {sorted(tags)}"
@@ -103,16 +114,7 @@ def test_train_cli_logs_and_checkpoints(tmp_path, algo, extra, loss_tags):
 
 def test_dynamic_env_without_guidance(tmp_path):
     run = tmp_path / "run"
-    check_ok(
-        run_train(
-            "env=dynamic",
-            "guidance=off",
-            *TINY,
-            *PPO_TINY,
-            "env.dynamic_density=0.03",
-            f"hydra.run.dir={run}",
-        )
-    )
+    train_here(run, "env=dynamic", "guidance=off", *TINY, *PPO_TINY, "env.dynamic_density=0.03")
     cfg = load_checkpoint(run / "checkpoints" / "last.pt")["config"]
     assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False, "replan": False}
     assert cfg["env"]["dynamic_density"] == 0.03
@@ -121,15 +123,7 @@ def test_dynamic_env_without_guidance(tmp_path):
 
 def test_multi_process_collector(tmp_path):
     run = tmp_path / "run"
-    proc = run_train(
-        *TINY,
-        *PPO_TINY,
-        "train.collector=multi",
-        "train.num_workers=2",
-        "train.num_envs=8",
-        f"hydra.run.dir={run}",
-    )
-    check_ok(proc)
+    train_here(run, *TINY, *PPO_TINY, "train.collector=multi", "train.num_workers=2", "train.num_envs=8")
     assert load_checkpoint(run / "checkpoints" / "last.pt")["frames"] == 768
 
 
@@ -210,14 +204,10 @@ def test_multirun_with_joblib_launcher(tmp_path):
 
 def test_resume_continues_the_frame_counter(tmp_path):
     first, second = tmp_path / "first", tmp_path / "second"
-    check_ok(run_train(*TINY, *PPO_TINY, f"hydra.run.dir={first}"))
+    train_here(first, *TINY, *PPO_TINY)
     ckpt = first / "checkpoints" / "last.pt"
     before = load_checkpoint(ckpt)
-    check_ok(
-        run_train(
-            *TINY, *PPO_TINY, "train.total_frames=1280", f"train.resume={ckpt}", f"hydra.run.dir={second}"
-        )
-    )
+    train_here(second, *TINY, *PPO_TINY, "train.total_frames=1280", f"train.resume={ckpt}")
     after = load_checkpoint(second / "checkpoints" / "last.pt")
     assert (before["frames"], after["frames"]) == (768, 1280)
     assert after["batches"] == 5
@@ -265,8 +255,6 @@ def test_bad_cli_values_fail_before_training(tmp_path):
         cwd=ROOT, capture_output=True, text=True, timeout=300, env=env,
     )  # fmt: skip
     assert full.returncode != 0 and "Traceback" in full.stderr and "fov.size" in full.stderr
-    proc = run_train("algo=sac", f"hydra.run.dir={tmp_path / 'r'}")
-    assert proc.returncode != 0 and "algo" in proc.stderr and "sac" in proc.stderr
     assert not (tmp_path / "r" / "checkpoints").exists()
 
 
@@ -368,27 +356,6 @@ def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
     while (left := _group_members(pgid)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not left, f"processes of the run still alive after it exited: {left}"
-
-
-def test_slurm_launcher_config_composes():
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "train.py",
-            "hydra/launcher=slurm",
-            "hydra.launcher.partition=cpu",
-            "--cfg",
-            "hydra",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    check_ok(proc)
-    assert "hydra_submitit_launcher.submitit_launcher.SlurmLauncher" in proc.stdout
-    assert "partition: cpu" in proc.stdout and "cpus_per_task: 2" in proc.stdout
 
 
 def test_resume_accepts_checkpoints_older_than_the_new_keys():

@@ -137,8 +137,11 @@ def test_one_table_of_names_per_group():
 def test_the_slurm_launcher_config_still_composes():
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     with initialize_config_dir(config_dir=CONF, version_base=VERSION_BASE):
-        cfg = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
-    assert cfg.hydra.launcher.signal_delay_s == 120 and cfg.hydra.launcher.timeout_min == 60
+        overrides = ["hydra/launcher=slurm", "hydra.launcher.partition=cpu"]
+        launcher = compose("config", overrides=overrides, return_hydra_config=True).hydra.launcher
+    assert launcher._target_ == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert launcher.signal_delay_s == 120 and launcher.timeout_min == 60
+    assert launcher.partition == "cpu" and launcher.cpus_per_task == 2
 
 
 def test_imitation_uses_the_schema_settings():
@@ -278,3 +281,40 @@ def test_update_leaves_the_collected_batch_untouched(algo):
     assert torch.equal(batch.get(("next", "reward")), reward)  # reward scaling is the loss's business
     assert set(batch.keys(True, True)) == keys  # no advantage / value keys leak into the caller's batch
     assert any(k.startswith("loss/") for k in logs)
+
+
+def test_ppo_and_dqn_implement_the_algorithm_protocol():
+    """The trainer calls only what :class:`Algorithm` declares, and both learners declare it alike."""
+    from hybridnav.models import action_spec
+    from hybridnav.training.algorithms import Algorithm, build_algorithm
+
+    members = [m for m in vars(Algorithm) if not m.startswith("_")]
+    assert {"update", "on_batch", "set_progress", "greedy", "state_dict", "load_state_dict"} <= set(members)
+    for name in ("ppo", "dqn"):
+        settings = run_settings(
+            compose_cfg(
+                *TINY_RUN,
+                f"algo={name}",
+                "algo.minibatch_size=128" if name == "ppo" else "algo.batch_size=32",
+            )
+        )
+        algo = build_algorithm(settings, [6, 15, 15], action_spec(), torch.device("cpu"))
+        assert isinstance(algo, Algorithm)
+        for member in members:
+            declared = getattr(Algorithm, member)
+            if callable(declared):
+                want = list(inspect.signature(declared).parameters)
+                assert list(inspect.signature(getattr(type(algo), member)).parameters) == want, (name, member)
+
+
+def test_the_imitation_observation_check_runs_before_any_work(tmp_path):
+    """fov.moving_value must be storable as int8 halves for train.imitation: rejected by run_settings,
+    before train() writes anything."""
+    run = [*TINY_RUN, "algo.minibatch_size=128", "train.imitation=fov_replan", "train.total_frames=256"]
+    bad = [*run, "fov.moving_value=0.3"]
+    with pytest.raises(ValueError, match=r"'fov\.moving_value' must be a multiple of 0\.5.*0\.3"):
+        run_settings(compose_cfg(*bad))
+    with pytest.raises(ValueError, match=r"fov\.moving_value"):
+        train(compose_cfg(*bad), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    run_settings(compose_cfg(*run, "fov.moving_value=2.0"))

@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
-from hybridnav.checkpoint import IMPLICIT_DEFAULTS, load_checkpoint, network_from_checkpoint
+from hybridnav.checkpoint import INPUT_KEYS, config_differences, load_checkpoint, network_from_checkpoint
 from hybridnav.config import ALGORITHMS, obs_shape, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
@@ -165,17 +165,14 @@ def _evaluate(
                 f"evaluate on worlds the model has not trained on"
             )
         resolved = merge_env_config(composed, stored, overrides)
-        # What the model's inputs mean must match training: the actor reads "action_mask" exactly when
-        # it was trained with one, and the observation has the same shape but another meaning otherwise.
-        for key in ("env.action_mask", "fov.moving_value", "guidance.replan"):
-            group, name = key.split(".")
-            then = (stored.get(group) or {}).get(name, IMPLICIT_DEFAULTS[key])
-            now = (resolved.get(group) or {}).get(name, IMPLICIT_DEFAULTS[key])
-            if then != now:
-                raise ValueError(
-                    f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
-                    f"the model's inputs would not mean what it learnt; evaluate it with {key}={then}"
-                )
+        # What the model's inputs mean must match training (checkpoint.INPUT_KEYS).
+        mismatch = config_differences(stored, resolved, keys=INPUT_KEYS)
+        if mismatch:
+            key, then, now = mismatch[0]
+            raise ValueError(
+                f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
+                f"the model's inputs would not mean what it learnt; evaluate it with {key}={then}"
+            )
     else:
         policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
     # What the episodes really run under: one pass over never-seen worlds, seeded eval.seed.

@@ -23,6 +23,17 @@ OBS_KEY = "observation"
 MASK_KEY = "action_mask"
 
 
+def masked_scores(scores: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """``scores`` (B, A) with the actions ``mask`` (B, A) bool forbids (False) set to -inf, so that neither
+    an argmax nor a softmax picks them; ``scores`` itself when ``mask`` is None."""
+    return scores if mask is None else scores.masked_fill(~mask, float("-inf"))
+
+
+def masked_argmax(scores: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """The best allowed action ids (B,) int64 of ``scores`` (B, A): the one masked argmax."""
+    return masked_scores(scores, mask).argmax(-1)
+
+
 class Argmax(nn.Module):
     """Wraps a network producing scores (B, A) and returns the best action ids (B,) int64.
 
@@ -34,10 +45,7 @@ class Argmax(nn.Module):
         self.net = net
 
     def forward(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        scores = self.net(obs)  # (B, A)
-        if mask is not None:
-            scores = scores.masked_fill(~mask, float("-inf"))
-        return scores.argmax(-1)
+        return masked_argmax(self.net(obs), mask)  # (B, A) scores -> (B,)
 
 
 def ppo_actor(

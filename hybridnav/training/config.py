@@ -44,6 +44,7 @@ from hybridnav.config import (
 )
 from hybridnav.experts import EXPERTS
 from hybridnav.models.precision import PRECISIONS
+from hybridnav.training.imitation import check_storable
 from hybridnav.training.optim import OPTIMIZERS
 
 COLLECTORS = ("single", "multi")
@@ -148,7 +149,9 @@ def _check_dqn(a: DQNSettings) -> None:
     check_number("algo.reward_scale", a.reward_scale, 0.0, strict_low=True)
 
 
-def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: PPOSettings | DQNSettings) -> None:
+def _check_imitation(
+    im: ImitationSettings, t: TrainSettings, algo: PPOSettings | DQNSettings, world: WorldSettings
+) -> None:
     for key in ("rounds", "frames_per_round", "epochs", "minibatch_size", "num_envs"):
         check_at_least(f"imitation.{key}", getattr(im, key), 1)
     check_at_least("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
@@ -160,6 +163,8 @@ def _check_imitation(im: ImitationSettings, t: TrainSettings, algo: PPOSettings 
             f"config key 'train.imitation' ({t.imitation!r}) warm-starts a PPO actor, "
             f"but algo.name is {algo.name!r}"
         )
+    if t.imitation is not None:
+        check_storable(world.fov.moving_value)
 
 
 def _check_model(m: ModelSettings) -> None:
@@ -220,5 +225,5 @@ def run_settings(cfg: Any) -> RunSettings:
     _check_model(model)
     logger = _logger(config_node(cfg, "logger"))
     imitation = typed(ImitationSettings, "imitation", config_node(cfg, "imitation"))
-    _check_imitation(imitation, train, algo)
+    _check_imitation(imitation, train, algo, world)
     return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger, imitation=imitation)

@@ -100,9 +100,12 @@ class DQN:
     def epsilon(self) -> float:
         return float(self.egreedy.eps)
 
-    def update(self, batch: TensorDictBase) -> dict[str, float]:
+    def update(self, batch: TensorDictBase, train_actor: bool = True) -> dict[str, float]:
         """Store ``batch`` (N, T) in the replay buffer; after ``learning_starts`` frames run
-        ``updates_per_batch`` gradient steps. Returns mean loss and diagnostics."""
+        ``updates_per_batch`` gradient steps. Returns mean loss and diagnostics. The Q-network is the
+        actor: ``train_actor=False`` (a critic-only warm-up) has no meaning here and is refused."""
+        if not train_actor:
+            raise ValueError("DQN has no separate critic to train alone (train_actor=False is for PPO)")
         s = self.settings
         flat = batch.select(*self.keys).copy().reshape(-1)  # shallow: the caller's batch is left as it was
         flat.set(("next", "reward"), flat.get(("next", "reward")) * s.reward_scale)

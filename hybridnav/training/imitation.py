@@ -25,6 +25,7 @@ from torch import nn
 from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
 from hybridnav.experts import EXPERTS, expert_actions
+from hybridnav.models.actors import masked_scores
 
 log = logging.getLogger("hybridnav.train")
 
@@ -32,9 +33,15 @@ log = logging.getLogger("hybridnav.train")
 IMITATION_SEED_OFFSET = 20_000
 
 
-def _masked_logits(net: nn.Module, obs: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    logits = net(obs)
-    return logits if mask is None else logits.masked_fill(~mask, float("-inf"))
+def check_storable(moving_value: float) -> None:
+    """Observations are stored as int8 halves: ``fov.moving_value`` must be a multiple of 0.5 in [-60, 60]
+    (checked by :func:`hybridnav.training.config.run_settings` before any work when ``train.imitation`` is
+    set)."""
+    if moving_value * 2 != round(moving_value * 2) or abs(moving_value) > 60:
+        raise ValueError(
+            f"config key 'fov.moving_value' must be a multiple of 0.5 in [-60, 60] for train.imitation "
+            f"(observations are stored as int8 halves), got {moving_value!r}"
+        )
 
 
 @torch.no_grad()
@@ -60,7 +67,7 @@ def _collect(
         if learner is None:
             action = label
         else:
-            logits = _masked_logits(learner, obs, mask)
+            logits = masked_scores(learner(obs), mask)
             sampled = torch.multinomial(torch.softmax(logits, -1), 1, generator=generator).squeeze(1)
             action = torch.where(greedy_half, logits.argmax(-1), sampled)
             agree += (action == label).sum()
@@ -103,7 +110,7 @@ def _fit(
         for i in range(0, m, minibatch):
             idx = order[i : i + minibatch]
             x = obs[idx].float().mul_(0.5)
-            logits = _masked_logits(net, x, None if masks is None else masks[idx])
+            logits = masked_scores(net(x), None if masks is None else masks[idx])
             loss = nn.functional.cross_entropy(logits, labels[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -136,12 +143,7 @@ def warm_start(
         raise ValueError(
             f"config key 'train.imitation' must be null or one of {list(EXPERTS)}, got {expert!r}"
         )
-    mv = world.fov.moving_value
-    if mv * 2 != round(mv * 2) or abs(mv) > 60:
-        raise ValueError(
-            f"config key 'fov.moving_value' must be a multiple of 0.5 in [-60, 60] for train.imitation "
-            f"(observations are stored as int8 halves), got {mv!r}"
-        )
+    check_storable(world.fov.moving_value)
     env_world = replace(world, seed=seed + IMITATION_SEED_OFFSET)
     if settings.dynamic_density is not None:  # denser traffic: more near encounters per labelled state
         env_world = replace(env_world, env=replace(world.env, dynamic_density=settings.dynamic_density))

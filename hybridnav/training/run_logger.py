@@ -29,7 +29,7 @@ from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 from tqdm import tqdm
 
-from hybridnav.config import CSVSettings, LoggerSettings, TensorboardSettings, WandbSettings
+from hybridnav.config import CSVSettings, LoggerSettings, TensorboardSettings, WandbSettings, flatten
 from hybridnav.files import write_atomic
 
 log = logging.getLogger("hybridnav.train")
@@ -38,18 +38,6 @@ log = logging.getLogger("hybridnav.train")
 CSV_DIR = "csv"
 #: Subdirectory of the run directory for TensorBoard's hyperparameter summary (``<run>/hparams``).
 HPARAMS_RUN = "hparams"
-
-
-def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
-    """Nested dict -> ``{"a.b": value}`` with TensorBoard-friendly values (lists and None as str)."""
-    out: dict[str, Any] = {}
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out.update(flatten(v, f"{prefix}{k}."))
-        return out
-    key = prefix[:-1]
-    out[key] = node if isinstance(node, (bool, int, float, str)) else str(node)
-    return out
 
 
 class _ContinuedTensorboardLogger(TensorboardLogger):

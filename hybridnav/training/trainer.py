@@ -22,7 +22,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 
 from hybridnav.checkpoint import (
     FORMAT_VERSION,
-    IMPLICIT_DEFAULTS,
+    config_differences,
     load_checkpoint,
     save_checkpoint,
 )
@@ -39,7 +39,7 @@ from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError
 from hybridnav.training.resume import plan_resume
-from hybridnav.training.run_logger import RunLogger, flatten
+from hybridnav.training.run_logger import RunLogger
 from hybridnav.worlds import Worlds
 
 log = logging.getLogger("hybridnav.train")
@@ -110,13 +110,10 @@ def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: lis
             f"cannot resume from {path}: its observation shape is {stored_shape}, this config gives "
             f"{obs_shape} (fov.size / fov.stack differ)"
         )
-    now = {k: v for k, v in flatten(config).items() if k.split(".")[0] not in RESUMABLE_NODES}
-    then = {k: v for k, v in flatten(payload["config"]).items() if k.split(".")[0] not in RESUMABLE_NODES}
-    then = {**{k: v for k, v in IMPLICIT_DEFAULTS.items() if k in now}, **then}
-    diff = sorted(k for k in set(now) | set(then) if now.get(k, "<unset>") != then.get(k, "<unset>"))
+    diff = config_differences(payload["config"], config, skip_nodes=RESUMABLE_NODES)
     if diff:
-        shown = ", ".join(f"{k}={then.get(k, '<unset>')!r} (now {now.get(k, '<unset>')!r})" for k in diff[:6])
-        what = "model" if any(k.startswith(("model.", "algo.")) for k in diff) else "experiment config"
+        shown = ", ".join(f"{k}={then!r} (now {now!r})" for k, then, now in diff[:6])
+        what = "model" if any(k.startswith(("model.", "algo.")) for k, _, _ in diff) else "experiment config"
         more = f" and {len(diff) - 6} more" if len(diff) > 6 else ""
         raise ValueError(
             f"cannot resume from {path}: the {what} differs from the checkpoint's: {shown}{more}. "
