@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The one prepared GPU check (issue 9, part 4): the env benchmark at 1024-16384 envs on CUDA and a short
+# The one prepared GPU check: the env benchmark at 1024-16384 envs on CUDA and a short
 # training on train.device=cuda, in float32 and bfloat16, with the card's name. Never part of tests or CI.
 #
 #   bash benchmarks/gpu_check.sh                 # on a machine with a CUDA GPU; writes $OUT or gpu_check/

@@ -115,7 +115,10 @@ def test_results_markers_are_where_the_report_can_rewrite_them():
         opened = re.findall(r"^<!-- results:(\w+) -->$", text, re.M)
         closed = re.findall(r"^<!-- /results:(\w+) -->$", text, re.M)
         assert opened and opened == closed, page
-    assert {"table1", "dynamic50"} <= set(re.findall(r"^<!-- results:(\w+) -->$", README.read_text(), re.M))
+    marker = r"^<!-- results:(\w+) -->$"
+    assert "dynamic50" in re.findall(marker, README.read_text(), re.M)
+    assert "table1" in re.findall(marker, (ROOT / "docs" / "results.md").read_text(), re.M)
+    assert len(README.read_text().splitlines()) <= 150, "the README is a front page"
 
 
 def _ci_command(label: str) -> str:

@@ -22,7 +22,7 @@ PAPER_FAITHFUL = {"static.pt": "static", "no_guidance.pt": "dynamic", "hybrid_pa
 ALL = sorted(p.name for p in MODELS.glob("*.pt"))
 
 
-def test_the_issue_s_models_are_shipped():
+def test_the_paper_and_hybrid_models_are_shipped():
     assert {"static.pt", "no_guidance.pt", "hybrid_paper.pt", "hybrid.pt", "hybrid_shielded.pt"} <= set(ALL)
     for name in ALL:
         assert (MODELS / name).stat().st_size < 4_000_000, name  # a few MB at most

@@ -12,8 +12,8 @@ from hybridnav.worlds import Worlds, generate_worlds, make_world
 
 from conftest import MAPS
 
-# sha256 of the seeded worlds of test_the_seeded_world_stream_is_pinned; unchanged since the switch to
-# compiled searches (issue 9), through every later speed-up of them
+# sha256 of the seeded worlds of test_the_seeded_world_stream_is_pinned: the stream every eval.json
+# under results/ was computed on
 WORLD_STREAM_SHA256 = "ba3b674ae15f6d7ea3c45ea084071310ad607a15bb990c1a7454b3b6b2a2bf87"
 
 
@@ -72,6 +72,6 @@ def test_the_seeded_world_stream_is_pinned():
             digest.update(getattr(worlds, name).contiguous().numpy().tobytes())
     assert digest.hexdigest() == WORLD_STREAM_SHA256, (
         "the seeded world stream changed: every eval.json under results/ was computed on the old one. "
-        "If the change is intended, re-run results/evaluate_all.sh, say so in the README and update "
+        "If the change is intended, re-run results/evaluate_all.sh, record it in CHANGELOG.md and update "
         "WORLD_STREAM_SHA256"
     )
