@@ -112,6 +112,17 @@ def test_resume_auto_continues_in_place_in_one_event_stream(tmp_path):
     assert best["frames"] == next(step for step, v in evals if v == top)
 
 
+def test_resume_auto_after_a_start_that_died_before_its_first_checkpoint_logs_each_step_once(tmp_path):
+    run_dir = tmp_path / "run"
+    run(run_dir, 512, "train.eval_every=0")
+    shutil.rmtree(run_dir / "checkpoints")  # as if killed after logging, before writing a checkpoint
+    assert run(run_dir, 512, "train.eval_every=0").frames == 512  # a fresh start in the same dir
+    assert [step for step, _ in scalars(run_dir)["train/episodes"]] == [256, 512]
+    ea = EventAccumulator(str(run_dir))
+    ea.Reload()
+    assert len(ea.Tensors("config/text_summary")) == 1
+
+
 def test_resume_auto_of_a_finished_run_does_nothing(tmp_path):
     run_dir = tmp_path / "run"
     run(run_dir, 256, "train.eval_every=0")

@@ -62,6 +62,12 @@ def _drop_csv_rows_after(scalars_dir: Path, step: int) -> None:
             _write_text(path, "".join(kept))
 
 
+def has_logs(run_dir: str | Path) -> bool:
+    """Whether ``run_dir`` already holds the logs of a run (TensorBoard event files or the CSV folder)."""
+    run_dir = Path(run_dir)
+    return any(run_dir.glob("events.out.tfevents.*")) or (run_dir / CSV_DIR).is_dir()
+
+
 def make_logger(settings: LoggerSettings, run_dir: str | Path, continue_after: int | None = None) -> Logger:
     """The ``torchrl.record.loggers`` logger that ``settings`` (the ``logger`` group) names, writing under
     ``run_dir``.

@@ -39,7 +39,7 @@ from hybridnav.training.config import RunSettings, run_settings
 from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError
 from hybridnav.training.resume import plan_resume
-from hybridnav.training.run_logger import RunLogger
+from hybridnav.training.run_logger import RunLogger, has_logs
 from hybridnav.worlds import Worlds
 
 log = logging.getLogger("hybridnav.train")
@@ -247,7 +247,9 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
             },
         }
 
-    in_place = resume is not None and plan.in_place  # continue this run dir's event stream and best.pt
+    # continue this run dir's event stream and best.pt; train.resume=auto with no last.pt yet also continues
+    # (from frame 0) the logs of a start that died before its first checkpoint, so no step appears twice
+    in_place = plan.in_place if resume is not None else plan.auto and has_logs(run_dir)
     run_log = RunLogger(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every, in_place)
     run_log.log_config(config, ("eval/success_rate", "train/success_rate"))
     # after an imitation warm start the first PPO batches train the critic only (a resumed run too)
