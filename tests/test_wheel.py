@@ -128,9 +128,11 @@ def test_installed_package_composes_builds_envs_and_loads_models_away_from_the_c
         import hybridnav, hybridnav.gym
         from hybridnav.resources import shipped_dir
 
-        site, root = Path({str(installed.site)!r}), Path({str(ROOT)!r})
+        site, root = Path({str(installed.site)!r}).resolve(), Path({str(ROOT)!r}).resolve()
         assert Path(hybridnav.__file__).is_relative_to(site), hybridnav.__file__
-        assert not any(Path(p or ".").resolve().is_relative_to(root) for p in sys.path), sys.path
+        paths = [Path(p or ".").resolve() for p in sys.path]
+        assert root not in paths, sys.path  # (a .venv inside the clone may be: it holds the dependencies)
+        assert [p for p in paths if (p / "hybridnav").is_dir()] == [site], sys.path  # the wheel's only
         assert shipped_dir("conf") == site / "hybridnav/_data/conf"
         assert shipped_dir("models") == site / "hybridnav/_data/models"
         env = gym.make("hybridnav/GridNav-v0", overrides=["map.pool_size=4", *{SMALL_MAP!r}])
