@@ -147,8 +147,13 @@ class TrainSettings:
     num_envs: int = 128  #: envs stepped together in one batched env (per worker for ``multi``)
     frames_per_batch: int = 8192  #: env steps collected between updates (all workers together)
     device: str = "cpu"  #: ``cpu`` or ``cuda`` / ``cuda:N`` (env, policy and update)
-    collector: str = "single"  #: ``single`` (TorchRL ``Collector``) or ``multi`` (``MultiSyncCollector``)
-    num_workers: int = 2  #: processes for ``collector=multi``
+    #: ``single`` (TorchRL ``Collector``), ``multi`` (``MultiSyncCollector``) or ``distributed``
+    #: (torch.distributed workers: :mod:`hybridnav.training.distributed`)
+    collector: str = "single"
+    num_workers: int = 2  #: worker processes for ``collector=multi`` and ``distributed``
+    distributed_launcher: str = "mp"  #: ``collector=distributed`` workers: ``mp`` (local) or ``submitit``
+    distributed_backend: str = "gloo"  #: torch.distributed backend of ``collector=distributed``
+    distributed_port: int | None = None  #: TCP port the workers reach the trainer on (None: a free one)
     num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)
     precision: str = "fp32"  #: ``fp32`` or ``bf16`` (large products under autocast: models.precision)
     eval_every: int = 500_000  #: frames between greedy evaluations (0: only at the end)

@@ -12,6 +12,7 @@ is generated or any process starts.
 from __future__ import annotations
 
 import importlib.util
+import socket
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,7 +48,9 @@ from hybridnav.models.precision import PRECISIONS
 from hybridnav.training.imitation import check_storable
 from hybridnav.training.optim import OPTIMIZERS
 
-COLLECTORS = ("single", "multi")
+COLLECTORS = ("single", "multi", "distributed")
+DISTRIBUTED_LAUNCHERS = ("mp", "submitit")  # how collector=distributed starts its workers
+DISTRIBUTED_BACKENDS = ("gloo",)  # torch.distributed backends that move CPU batches
 PROGRESS = ("auto", "bar", "lines")
 CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
 
@@ -95,9 +98,12 @@ def _check_train(t: TrainSettings) -> None:
     check_choice("train.progress", t.progress, PROGRESS)
     check_device("train.device", t.device)
     check_choice("train.precision", t.precision, PRECISIONS)
-    envs = t.num_envs * (t.num_workers if t.collector == "multi" else 1)
+    if t.collector == "distributed":
+        _check_distributed(t)
+    workers = t.collector in ("multi", "distributed")
+    envs = t.num_envs * (t.num_workers if workers else 1)
     if t.frames_per_batch % envs:
-        who = "train.num_envs * train.num_workers" if t.collector == "multi" else "train.num_envs"
+        who = "train.num_envs * train.num_workers" if workers else "train.num_envs"
         raise ValueError(
             f"config key 'train.frames_per_batch' ({t.frames_per_batch}) must be a multiple of {who} ({envs})"
         )
@@ -108,6 +114,45 @@ def _check_train(t: TrainSettings) -> None:
         )
     if t.imitation is not None:
         check_choice("train.imitation", t.imitation, EXPERTS)
+
+
+def _check_distributed(t: TrainSettings) -> None:
+    """``collector=distributed``: a known launcher and backend, its packages installed, a usable port and
+    an address of this host that workers can reach."""
+    check_choice("train.distributed_launcher", t.distributed_launcher, DISTRIBUTED_LAUNCHERS)
+    check_choice("train.distributed_backend", t.distributed_backend, DISTRIBUTED_BACKENDS)
+    import torch.distributed
+
+    if not torch.distributed.is_available():
+        raise ValueError(
+            "config key 'train.collector' (distributed): this torch build has no torch.distributed"
+        )
+    if t.distributed_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
+        raise ValueError(
+            "config key 'train.distributed_launcher' (submitit) needs submitit: "
+            'pip install -e ".[distributed]"'
+        )
+    if t.distributed_port is not None:
+        check_number("train.distributed_port", t.distributed_port, 1, 65535)
+    address = "localhost"  # where mp workers reach the trainer; submitit workers get this host's address
+    if t.distributed_launcher != "mp":
+        host = socket.gethostname()
+        try:
+            address = socket.gethostbyname(host)
+        except OSError as err:
+            raise ValueError(
+                f"config key 'train.distributed_launcher' ({t.distributed_launcher}): this host's name "
+                f"{host!r} does not resolve to an address its workers could reach ({err})"
+            ) from None
+    if t.distributed_port is not None:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((address, t.distributed_port))
+            except OSError as err:
+                raise ValueError(
+                    f"config key 'train.distributed_port' ({t.distributed_port}): the trainer cannot listen "
+                    f"on {address}:{t.distributed_port} ({err.strerror or err})"
+                ) from None
 
 
 def _check_ppo(a: PPOSettings, t: TrainSettings) -> None:

@@ -5,9 +5,9 @@ boundary and resumed continues exactly as the uninterrupted run would have.
 With ``train.collector=single`` that is the training env's episodes in flight, its generator and its
 world pool (:meth:`hybridnav.env.GridNavEnv.run_state`), the collector's carried step (the last
 observations and flags, which the next batch starts from) and the running episode statistics
-(:class:`~hybridnav.training.episode_stats.EpisodeTracker`). With ``train.collector=multi`` the envs live
-in the worker processes, out of reach: the checkpoint stores no run state, and a resumed run plays fresh
-worlds (reproducibly, from the stored RNG state).
+(:class:`~hybridnav.training.episode_stats.EpisodeTracker`). With ``train.collector=multi`` or
+``distributed`` the envs live in the worker processes, out of reach: the checkpoint stores no run state,
+and a resumed run plays fresh worlds (reproducibly, from the stored RNG state).
 
 Everything is tensors, numbers, strings and plain containers: a checkpoint stays loadable with
 ``torch.load(weights_only=True)``.
@@ -48,7 +48,7 @@ def why_not_exact(payload: dict[str, Any], settings: RunSettings) -> str | None:
     if "run_state" not in payload:
         return "it carries no run state (it predates them)"
     if payload["run_state"] is None:
-        return "it was written by a run with train.collector=multi, whose envs are not stored"
+        return "it was written by a run with train.collector=multi or distributed, whose envs are not stored"
     stored = payload["config"].get("train", {})
     now = settings.train
     changed = [f"train.{k}={stored.get(k)!r} (now {getattr(now, k)!r})" for k in SHAPE_KEYS

@@ -36,6 +36,7 @@ from hybridnav.rollout.runner import EvaluationSet
 from hybridnav.training import imitation, run_state
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.config import RunSettings, run_settings
+from hybridnav.training.distributed import make_distributed_collector
 from hybridnav.training.episode_stats import EpisodeTracker
 from hybridnav.training.optim import DivergedError
 from hybridnav.training.resume import plan_resume
@@ -123,9 +124,18 @@ def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: lis
 
 
 def _make_collector(
-    settings: RunSettings, policy: Any, env_seed: int, device: torch.device, worlds: Worlds | None = None
+    settings: RunSettings,
+    policy: Any,
+    env_seed: int,
+    device: torch.device,
+    worlds: Worlds | None = None,
+    frames_left: int = -1,
 ):
     t = settings.train
+    if t.collector == "distributed":  # frames_left: its workers stop after the run's last batch
+        return make_distributed_collector(
+            settings, policy, env_seed, device, frames_left, STOP_SIGNALS, worlds
+        )
     if t.collector == "single":
         env = GridNavEnv(
             replace(settings.world, seed=env_seed), num_envs=t.num_envs, device=device, worlds=worlds
@@ -265,7 +275,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
         run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
 
     # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
-    collector = _make_collector(settings, algo.policy, env_seed, device, worlds)
+    collector = _make_collector(settings, algo.policy, env_seed, device, worlds, total_frames - frames)
     tracker = EpisodeTracker()
     if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
         run_state.restore(resume, collector, tracker)
