@@ -36,8 +36,9 @@ class WorkerEnv:
 
     In a worker process it first makes the worker ignore ``stop_signals`` (the trainer handles them,
     then shuts the workers down) and seeds the worker's torch generator with ``policy_seed``, which
-    the policy's action sampling draws from. In the trainer's own process (TorchRL builds one env
-    there to learn the batch layout) it only builds the env.
+    the policy's action sampling draws from, and gives it ``threads`` torch threads (None: torch's
+    default), as ``train.num_threads`` gives the trainer. In the trainer's own process (TorchRL builds
+    one env there to learn the batch layout) it only builds the env.
     """
 
     def __init__(
@@ -48,16 +49,20 @@ class WorkerEnv:
         worlds: Worlds | None,
         policy_seed: int,
         stop_signals: Sequence[int],
+        threads: int | None = None,
     ) -> None:
         self.world, self.num_envs, self.device, self.worlds = world, num_envs, device, worlds
         self.policy_seed = policy_seed
         self.stop_signals = tuple(int(s) for s in stop_signals)
+        self.threads = threads
 
     def __call__(self) -> GridNavEnv:
         if multiprocessing.parent_process() is not None:  # a worker
             for sig in self.stop_signals:
                 signal.signal(sig, signal.SIG_IGN)
             torch.manual_seed(self.policy_seed)
+            if self.threads is not None:
+                torch.set_num_threads(self.threads)
         return GridNavEnv(self.world, num_envs=self.num_envs, device=self.device, worlds=self.worlds)
 
 
@@ -94,6 +99,7 @@ def make_distributed_collector(
             worlds,
             env_seed + i,
             stop_signals,
+            t.num_threads,
         )
         for i in range(t.num_workers)
     ]
