@@ -151,7 +151,7 @@ class TrainSettings:
     #: (torch.distributed workers: :mod:`hybridnav.training.distributed`)
     collector: str = "single"
     num_workers: int = 2  #: worker processes for ``collector=multi`` and ``distributed``
-    distributed_launcher: str = "mp"  #: ``collector=distributed`` workers: ``mp`` (local) or ``submitit``
+    distributed_launcher: str = "mp"  #: how ``collector=distributed`` starts workers: ``mp`` (local)
     distributed_backend: str = "gloo"  #: torch.distributed backend of ``collector=distributed``
     distributed_port: int | None = None  #: TCP port the workers reach the trainer on (None: a free one)
     num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)

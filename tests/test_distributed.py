@@ -14,8 +14,8 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from hybridnav.checkpoint import load_checkpoint
 from hybridnav.training import train
-from hybridnav.training.checkpoint import load_checkpoint
 from hybridnav.training.config import run_settings
 
 from conftest import compose_cfg

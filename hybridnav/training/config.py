@@ -49,7 +49,7 @@ from hybridnav.training.imitation import check_storable
 from hybridnav.training.optim import OPTIMIZERS
 
 COLLECTORS = ("single", "multi", "distributed")
-DISTRIBUTED_LAUNCHERS = ("mp", "submitit")  # how collector=distributed starts its workers
+DISTRIBUTED_LAUNCHERS = ("mp",)  # how collector=distributed starts its workers: local processes
 DISTRIBUTED_BACKENDS = ("gloo",)  # torch.distributed backends that move CPU batches
 PROGRESS = ("auto", "bar", "lines")
 CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
@@ -117,8 +117,8 @@ def _check_train(t: TrainSettings) -> None:
 
 
 def _check_distributed(t: TrainSettings) -> None:
-    """``collector=distributed``: a known launcher and backend, its packages installed, a usable port and
-    an address of this host that workers can reach."""
+    """``collector=distributed``: a known launcher and backend, torch.distributed, and a port the trainer
+    can listen on."""
     check_choice("train.distributed_launcher", t.distributed_launcher, DISTRIBUTED_LAUNCHERS)
     check_choice("train.distributed_backend", t.distributed_backend, DISTRIBUTED_BACKENDS)
     import torch.distributed
@@ -127,24 +127,9 @@ def _check_distributed(t: TrainSettings) -> None:
         raise ValueError(
             "config key 'train.collector' (distributed): this torch build has no torch.distributed"
         )
-    if t.distributed_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
-        raise ValueError(
-            "config key 'train.distributed_launcher' (submitit) needs submitit: "
-            'pip install -e ".[distributed]"'
-        )
     if t.distributed_port is not None:
         check_number("train.distributed_port", t.distributed_port, 1, 65535)
-    address = "localhost"  # where mp workers reach the trainer; submitit workers get this host's address
-    if t.distributed_launcher != "mp":
-        host = socket.gethostname()
-        try:
-            address = socket.gethostbyname(host)
-        except OSError as err:
-            raise ValueError(
-                f"config key 'train.distributed_launcher' ({t.distributed_launcher}): this host's name "
-                f"{host!r} does not resolve to an address its workers could reach ({err})"
-            ) from None
-    if t.distributed_port is not None:
+        address = "localhost"  # where the mp workers reach the trainer
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
                 s.bind((address, t.distributed_port))

@@ -7,9 +7,9 @@ batched :class:`~hybridnav.env.GridNavEnv` (``train.num_envs`` envs, seeded ``se
 ``collector=multi``) and sends them back; the trainer stacks them into one batch. So every batch
 comes from the current policy, as with ``collector=multi``, and a seed gives the same batches.
 
-``train.distributed_launcher`` starts the workers: ``mp`` as local processes, ``submitit`` as Slurm
-jobs (``pip install -e ".[distributed]"``). They reach the trainer at this host's address on
-``train.distributed_port`` (a free port when null), over ``train.distributed_backend`` (``gloo``).
+``train.distributed_launcher`` starts the workers: ``mp``, as local processes. They reach the trainer
+on ``localhost:train.distributed_port`` (a free port when null), over ``train.distributed_backend``
+(``gloo``).
 """
 
 from __future__ import annotations
