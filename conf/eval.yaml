@@ -20,4 +20,6 @@ hydra:
     dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}_${policy.name}
   sweep:
     dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${policy.name}
+    # One dir per job named by the keys the multirun varies only, e.g. 3_env.dynamic_density=0.03
+    # for `policy=astar env.dynamic_density=0.005,...,0.05` (hybridnav/training/sweep.py)
+    subdir: ${hybridnav_sweep_dirname:${hydra:job.num}}

@@ -93,7 +93,8 @@ def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_pat
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = sorted(sweep.rglob("eval.json"))
-    assert [p.parent.name for p in results] == ["0_astar", "1_astar_replan", "2_random"]
+    # Only the varied key names a job folder (not map.height, env.dynamic_density, eval.episodes).
+    assert [p.parent.name for p in results] == ["0_policy=astar", "1_policy=astar_replan", "2_policy=random"]
     episodes = [
         [(r.episode, r.seed, r.world, r.optimal_length) for r in read_episodes_csv(p.parent / "episodes.csv")]
         for p in results

@@ -12,6 +12,9 @@ from omegaconf import DictConfig
 from hybridnav.cli import run_main, user_errors
 from hybridnav.compose import VERSION_BASE, find_config_dir
 from hybridnav.evaluation import evaluate
+from hybridnav.training.sweep import register_resolvers
+
+register_resolvers()  # hydra.sweep.subdir uses ${hybridnav_sweep_dirname:...}
 
 
 def task(cfg: DictConfig) -> None:

@@ -9,6 +9,15 @@ folder). Writes ``<out>.md`` (the metrics table, then the outcome-breakdown tabl
 class of :data:`hybridnav.rollout.outcomes.OUTCOMES` per policy) and ``<out>.png`` (a stacked bar
 of the outcome classes per policy, and the average reward). An ``eval.json`` written before outcomes
 were classified shows ``n/a`` in the breakdown.
+
+Sweep mode (``--sweep [KEY]``): the evaluations of a multirun over one config key, e.g.
+``python eval.py -m policy=astar env.dynamic_density=0.005,0.01,0.02``, possibly several multiruns
+(one per policy) under one folder. ``<out>.md`` is a table of success (and collisions) with 95 %
+intervals, one row per value of KEY, one column per policy; ``<out>.png`` draws success against KEY,
+one line per policy, with the intervals as error bars. Without a KEY it is the one config key whose
+value differs between the evaluations of one policy::
+
+    python -m hybridnav.evaluation.report results/sweeps/dynamic_density --sweep --out sweep
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from hybridnav.files import write_atomic  # noqa: E402
 from hybridnav.rollout.outcomes import OUTCOMES  # noqa: E402
 
 RATES = ("success_rate", "collision_rate", "timeout_rate")
@@ -228,6 +238,129 @@ def update_document(doc: str | Path, name: str, text: str) -> Path:
     return doc
 
 
+def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out: dict[str, Any] = {}
+        for k, v in node.items():
+            out.update(_leaves(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: json.dumps(node, sort_keys=True)}
+
+
+def swept_key(results: Sequence[dict[str, Any]]) -> str:
+    """The config key a sweep varies: the one dotted key of ``config`` whose value differs between
+    evaluations of the same policy (label).
+
+    Raises:
+        ValueError: no key or several keys vary (the message lists them; name one with ``--sweep KEY``).
+    """
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        groups.setdefault(r["label"], []).append(_leaves(r.get("config", {})))
+    varied: set[str] = set()
+    for leaves in groups.values():
+        for key in set().union(*leaves):
+            if len({lv.get(key) for lv in leaves}) > 1:
+                varied.add(key)
+    if len(varied) != 1:
+        found = ", ".join(sorted(varied)) or "none"
+        raise ValueError(f"--sweep: expected one config key that varies between evaluations, found {found}")
+    return varied.pop()
+
+
+def sweep_value(result: dict[str, Any], key: str) -> Any:
+    """The value of the dotted ``key`` in the evaluation's resolved ``config``.
+
+    Raises:
+        ValueError: the evaluation's config has no such key (names the key and the file).
+    """
+    node: Any = result.get("config", {})
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise ValueError(f"--sweep: {result['path']} has no config key {key!r}")
+        node = node[part]
+    return node
+
+
+def sweep_table(results: Sequence[dict[str, Any]], key: str) -> tuple[list[Any], list[str], dict]:
+    """(sorted values of ``key``, policy labels in first-seen order, {(label, value): result}).
+
+    Raises:
+        ValueError: two evaluations of one policy at one value (names both files).
+    """
+    cells: dict[tuple[str, Any], dict[str, Any]] = {}
+    labels: list[str] = []
+    for r in results:
+        value = sweep_value(r, key)
+        at = (r["label"], value)
+        if at in cells:
+            raise ValueError(
+                f"--sweep: {cells[at]['path']} and {r['path']} both evaluate {at[0]} at {key}={value}"
+            )
+        cells[at] = r
+        if r["label"] not in labels:
+            labels.append(r["label"])
+    values = sorted({v for _, v in cells})
+    return values, labels, cells
+
+
+def sweep_markdown(results: Sequence[dict[str, Any]], key: str) -> str:
+    """Success and collision rates with 95 % Wilson intervals: a row per value of ``key``, a column
+    per policy; ``-`` where a policy was not evaluated at that value."""
+    values, labels, cells = sweep_table(results, key)
+    parts = []
+    for rate, name in (("success_rate", "success"), ("collision_rate", "collisions")):
+        head = [key] + [f"{label} {name}" for label in labels]
+        lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * len(labels)]
+        for v in values:
+            row = [str(v)] + [_cell(rate, cells[(lb, v)]) if (lb, v) in cells else "-" for lb in labels]
+            lines.append("| " + " | ".join(row) + " |")
+        parts.append("\n".join(lines) + "\n")
+    episodes = sorted({r["episodes"] for r in results})
+    parts.append(f"Episodes per cell: {', '.join(map(str, episodes))}.\n")
+    return "\n".join(parts)
+
+
+def sweep_chart(results: Sequence[dict[str, Any]], key: str, path: str | Path, title: str = "") -> None:
+    """Success (%) against ``key``, one line per policy, the 95 % Wilson intervals as error bars."""
+    values, labels, cells = sweep_table(results, key)
+    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    for label in labels:
+        xs = [v for v in values if (label, v) in cells]
+        rs = [cells[(label, v)] for v in xs]
+        ys = [100 * r["success_rate"] for r in rs]
+        err = [
+            [max(0.0, 100 * (r["success_rate"] - r["success_rate_ci95"][0])) for r in rs],
+            [max(0.0, 100 * (r["success_rate_ci95"][1] - r["success_rate"])) for r in rs],
+        ]
+        ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, linewidth=1.2, label=label)
+    ax.set_xlabel(key)
+    ax.set_ylabel("success (% of episodes, 95% Wilson CI)")
+    ax.set_xticks(values, [str(v) for v in values])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    ax.set_title(title or f"success against {key}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_sweep_report(
+    paths: Sequence[str | Path], out: str | Path, key: str | None = None, title: str = ""
+) -> tuple[Path, Path, str]:
+    """Write ``<out>.md`` and ``<out>.png`` for a sweep over ``key`` (found by :func:`swept_key` when
+    None); returns them and the key."""
+    results = load_results(paths)
+    key = key or swept_key(results)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    md, png = out.with_suffix(".md"), out.with_suffix(".png")
+    text = sweep_markdown(results, key)
+    write_atomic(md, lambda tmp: tmp.write_text(text))
+    write_atomic(png, lambda tmp: sweep_chart(results, key, tmp, title))
+    return md, png, key
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="+", help="eval.json files or folders holding them")
@@ -238,8 +371,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument("--section", default=None, help="marker name: <!-- results:SECTION -->")
     parser.add_argument("--dir-labels", action="store_true", help="label each row by its eval.json's folder")
+    parser.add_argument(
+        "--sweep",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="KEY",
+        help="sweep mode: success against config KEY, one line per policy (KEY: the one that varies)",
+    )
     args = parser.parse_args(argv)
-    md, png = write_report(args.paths, args.out, args.title, args.dir_labels)
+    if args.sweep is not None:
+        md, png, _ = write_sweep_report(args.paths, args.out, args.sweep or None, args.title)
+    else:
+        md, png = write_report(args.paths, args.out, args.title, args.dir_labels)
     print(md.read_text())
     print(f"wrote {md} and {png}")
     if args.readme:
