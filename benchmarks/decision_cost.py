@@ -1,0 +1,146 @@
+"""Decision cost: decisions per second of the learned planner, ``astar_replan`` and ``fov_replan``.
+
+A decision is one env's action for one step. Each policy drives its own batch of ``--num-envs``
+envs on random maps of each size (the default densities: 20 % static cells, 1 % moving obstacles),
+all three on the same seeded worlds; only the wall time of the policy's ``act()`` is counted, not the
+env step nor the resets. The learned planner is a shipped checkpoint (``--checkpoint``, loaded by
+:func:`hybridnav.evaluation.load_learned_policy`, greedy), run on the env config it was trained with
+and the map size of the row; the classical policies run on the same envs.
+
+The policies and sizes take turns: ``--rounds`` rounds, each of ``--steps`` steps of every policy at
+every size, so background load falls on all of them alike. A row reports the median over the rounds
+of decisions/s (and the slowest and fastest round) and the ratio learned / ``astar_replan``.
+
+    python benchmarks/decision_cost.py                                   # 50, 100, 200, 256 a side
+    python benchmarks/decision_cost.py --sizes 50 256 --rounds 3 --steps 10 --num-envs 64 --json cost.json
+
+Torch runs on ``--threads`` threads (1 by default). A benchmark, not a test: nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from hybridnav.compose import compose
+from hybridnav.config import world_settings
+from hybridnav.env.grid_env import GridNavEnv
+from hybridnav.evaluation import load_learned_policy
+from hybridnav.evaluation.settings import merge_env_config
+from hybridnav.rollout.policies import AStarReplan, FovReplanPolicy, Policy
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = 424242  # worlds no shipped model trained on
+
+
+def make_env(size: int, stored: dict[str, Any], num_envs: int) -> GridNavEnv:
+    """``num_envs`` envs on random ``size`` x ``size`` maps: the checkpoint's env config (``stored``)
+    with the map size of the row, seeded :data:`SEED`."""
+    overrides = [f"map.height={size}", f"map.width={size}"]
+    composed = OmegaConf.to_container(compose(overrides, config_name="eval"), resolve=True)
+    resolved = merge_env_config(composed, stored, overrides)  # type: ignore[arg-type]
+    resolved["seed"] = SEED
+    resolved["map"] = {**resolved["map"], "pool_size": num_envs, "pool_reuse": 1000, "prefetch": False}
+    return GridNavEnv(world_settings(resolved), num_envs=num_envs, device="cpu")
+
+
+class Runner:
+    """One policy on its own batch of envs; :meth:`run` steps it and returns the ``act()`` seconds."""
+
+    def __init__(self, policy: Policy, env: GridNavEnv) -> None:
+        self.policy, self.env = policy, env
+        self.td = env.reset()
+        policy.reset(env, torch.arange(env.num_envs))
+        self.active = torch.ones(env.num_envs, dtype=torch.bool)
+
+    def run(self, steps: int) -> float:
+        spent = 0.0
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            action = self.policy.act(self.env, self.td, self.active)
+            spent += time.perf_counter() - t0
+            self.td.set("action", action)
+            out, self.td = self.env.step_and_maybe_reset(self.td)
+            done = out["next", "done"].reshape(-1)
+            if bool(done.any()):  # those envs now hold a new episode
+                self.policy.reset(self.env, done.nonzero().squeeze(1))
+        return spent
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[50, 100, 200, 256], help="cells a side")
+    parser.add_argument("--num-envs", type=int, default=16, help="envs per policy and size")
+    parser.add_argument("--steps", type=int, default=30, help="steps per policy, size and round")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    parser.add_argument("--checkpoint", default=str(ROOT / "models" / "hybrid.pt"), help="learned planner")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--json", default=None, help="also write the raw figures to this file")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    learned, ckpt = load_learned_policy(args.checkpoint, "ppo", "cpu")
+    stored = ckpt["config"]
+    names = ("learned", "astar_replan", "fov_replan")
+    runners: dict[tuple[int, str], Runner] = {}
+    for size in args.sizes:
+        policies: dict[str, Policy] = {
+            "learned": learned,
+            "astar_replan": AStarReplan(),
+            "fov_replan": FovReplanPolicy(),
+        }
+        for name in names:
+            runners[(size, name)] = Runner(policies[name], make_env(size, stored, args.num_envs))
+            runners[(size, name)].run(2)  # warm-up: compilation, first touch of the arrays
+    rates: dict[tuple[int, str], list[float]] = {key: [] for key in runners}
+    for r in range(args.rounds):
+        for size in args.sizes:
+            for name in names:
+                spent = runners[(size, name)].run(args.steps)
+                rates[(size, name)].append(args.steps * args.num_envs / spent)
+        print(f"round {r + 1}/{args.rounds} done", flush=True)
+
+    rows = []
+    for size in args.sizes:
+        row: dict[str, Any] = {"size": size}
+        for name in names:
+            got = rates[(size, name)]
+            row[name] = {"median": statistics.median(got), "min": min(got), "max": max(got)}
+        row["ratio_learned_astar_replan"] = row["learned"]["median"] / row["astar_replan"]["median"]
+        rows.append(row)
+    head = "| map | learned (decisions/s) | astar_replan | fov_replan | learned / astar_replan |"
+    print(f"\n{Path(args.checkpoint).name}, {args.num_envs} envs, {args.rounds} rounds x {args.steps} steps")
+    print(head + "\n|---|---:|---:|---:|---:|")
+    for row in rows:
+        cells = [f"{row[n]['median']:,.0f} ({row[n]['min']:,.0f}-{row[n]['max']:,.0f})" for n in names]
+        s = row["size"]
+        print(f"| {s} x {s} | " + " | ".join(cells) + f" | {row['ratio_learned_astar_replan']:.1f}x |")
+    result = {
+        "checkpoint": args.checkpoint,
+        "num_envs": args.num_envs,
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "threads": args.threads,
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+        },
+        "rows": rows,
+    }
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
