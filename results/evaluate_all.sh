@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
-# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations (default: all). Each eval.json also
+# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps (default: all). Each eval.json also
 # records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps}")
 sections=(${sections[@]})
 has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
 
@@ -55,5 +55,17 @@ if has ablations; then  # scored after hybrid.pt's MovingAI breakdown was seen: 
     n=$(basename "$f" .map)
     $E map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 policy=ppo checkpoint=models/$m.pt \
       hydra.run.dir=results/ablations/movingai/$n/$m
+  done
+fi
+if has sweeps; then  # success against the densities: one multirun per policy and key (docs/results.md)
+  for sw in "dynamic_density env.dynamic_density=0.005,0.01,0.02,0.03,0.05" "static_density map.static_density=0.1,0.2,0.3"; do
+    read -r name values <<< "$sw"
+    for p in astar astar_replan fov_replan hybrid_paper hybrid; do
+      case $p in hybrid*) pol="policy=ppo checkpoint=models/$p.pt" ;; *) pol="policy=$p" ;; esac
+      rm -rf "results/sweeps/$name/$p"
+      $E -m $pol "$values" eval.episodes=200 eval.pool_size=200 hydra.sweep.dir="results/sweeps/$name/$p"
+    done
+    python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
+      --readme docs/results.md --section "sweep_$name"
   done
 fi
