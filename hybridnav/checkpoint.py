@@ -12,9 +12,12 @@ Payload (a plain dict of tensors, numbers, strings, lists and dicts; nothing tha
 * ``"frames"``: env steps trained on; ``"batches"``; ``"best_eval_success"``;
 * ``"obs_shape"``: one observation's shape, e.g. ``[6, 15, 15]``; ``"num_actions"``: 5;
 * ``"config"``: the resolved composed config as a plain dict;
-* ``"rng"``: ``{"torch": ByteTensor, "env": ByteTensor or None}``;
+* ``"rng"``: ``{"torch": ByteTensor, "cuda": [ByteTensor, ...]}`` (``cuda`` empty on a CPU run);
 * ``"run_state"``: what the next batch depends on besides the above, for an exact resume
-  (:mod:`hybridnav.training.run_state`; None with ``train.collector=multi``, absent in older files).
+  (:mod:`hybridnav.training.run_state`; None with ``train.collector=multi``, absent in older files);
+* ``"replay_buffer"`` (DQN's ``last.pt`` with ``train.save_replay_buffer``): the replay buffer's state.
+
+:func:`build_payload` builds exactly this dict; the trainer writes it with :func:`save_checkpoint`.
 """
 
 from __future__ import annotations
@@ -69,6 +72,41 @@ def config_differences(
 
 def _implicit(key: str) -> Any:
     return IMPLICIT_DEFAULTS.get(key, "<unset>")
+
+
+def build_payload(
+    *,
+    algo: str,
+    learner_state: dict[str, Any],
+    config: dict[str, Any],
+    frames: int,
+    batches: int,
+    best_eval_success: float | None,
+    run_state: dict[str, Any] | None,
+    obs_shape: list[int],
+    device: torch.device,
+    replay_buffer: Any = None,
+) -> dict[str, Any]:
+    """The checkpoint payload documented above. ``learner_state`` is the learner's ``state_dict()``
+    (``model``, ``critic`` / ``target_model``, ``optimizer``, ...); the RNG states are read now."""
+    replay = {} if replay_buffer is None else {"replay_buffer": replay_buffer}
+    return {
+        "format": FORMAT_VERSION,
+        "algo": algo,
+        **learner_state,
+        "config": config,
+        "frames": frames,
+        "batches": batches,
+        "best_eval_success": best_eval_success,
+        "run_state": run_state,
+        **replay,
+        "obs_shape": obs_shape,
+        "num_actions": NUM_ACTIONS,
+        "rng": {
+            "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+        },
+    }
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:

@@ -1,7 +1,9 @@
 """PPO must actually learn: on a small fixed static map it reaches >= 90% greedy success.
 
 Fails when learning is broken (wrong advantages, a sign error in the loss, an optimizer that never
-steps, actions decoupled from observations, ...). About 150k frames; well under a minute on 2 cores.
+steps, actions decoupled from observations, ...). 150k frames in float32; 100k in bf16, whose products
+are emulated (slow) on CPUs without bfloat16 instructions: it reaches >= 90 % within them (95.3 % on both
+world sets on the 2-core reference machine).
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ map
 """
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16 must learn as well to be worth offering
-def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision):
+@pytest.mark.parametrize(  # bf16 must learn as well to be worth offering
+    ("precision", "frames"), [("fp32", 151552), ("bf16", 100352)]
+)
+def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision, frames):
     map_file = tmp_path / "tiny.map"
     map_file.write_text(TINY_MAP)
     overrides = [
@@ -47,7 +51,7 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision)
         "map=movingai",
         f"map.path={map_file}",
         "map.pool_size=64",
-        "train.total_frames=150000",
+        f"train.total_frames={frames}",
         "train.num_envs=64",
         "train.frames_per_batch=2048",
         "algo.minibatch_size=512",
@@ -69,7 +73,7 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision)
     assert untrained["success_rate"] < 0.5
 
     result = train(cfg, tmp_path / "run")
-    assert result.frames == 151552
+    assert result.frames == frames
     assert result.last_eval_success >= 0.9, f"greedy success {result.last_eval_success:.1%} after training"
 
     # The saved policy generalises to start/goal pairs it never saw (another seed's worlds).

@@ -30,13 +30,13 @@ from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
 from hybridnav.checkpoint import INPUT_KEYS, config_differences, load_checkpoint, network_from_checkpoint
-from hybridnav.config import ALGORITHMS, obs_shape, world_settings
+from hybridnav.config import ALGORITHMS, WorldSettings, obs_shape, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
 from hybridnav.files import write_atomic
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
-from hybridnav.rendering import save_episode
-from hybridnav.rollout.metrics import format_table, summarize, write_episodes_csv
+from hybridnav.rendering import EpisodeTrace, save_episode
+from hybridnav.rollout.metrics import EpisodeRecord, format_table, summarize, write_episodes_csv
 from hybridnav.rollout.policies import (
     LEARNED,
     AStarFollower,
@@ -153,29 +153,75 @@ def _evaluate(
     echo: bool,
     started: float,
 ) -> dict[str, Any]:
-    """:func:`evaluate` after the eval settings are validated and torch's RNG is seeded."""
-    policy: Policy
-    if pol.name in LEARNED:
-        policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions)  # type: ignore[arg-type]
-        stored = ckpt["config"]
-        train_seed = stored.get("seed")
-        if train_seed is not None and train_seed == ev.seed:
-            raise ValueError(
-                f"config key 'eval.seed' ({ev.seed}) equals the training seed of {checkpoint}; "
-                f"evaluate on worlds the model has not trained on"
-            )
-        resolved = merge_env_config(composed, stored, overrides)
-        # What the model's inputs mean must match training (checkpoint.INPUT_KEYS).
-        mismatch = config_differences(stored, resolved, keys=INPUT_KEYS)
-        if mismatch:
-            key, then, now = mismatch[0]
-            raise ValueError(
-                f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
-                f"the model's inputs would not mean what it learnt; evaluate it with {key}={then}"
-            )
-    else:
-        policy, ckpt, resolved = build_policy(pol.name, ev.seed, ev.device), None, composed
-    # What the episodes really run under: one pass over never-seen worlds, seeded eval.seed.
+    """:func:`evaluate` after the eval settings are validated and torch's RNG is seeded: the policy and
+    the config the episodes run under, the episodes, the files."""
+    policy, ckpt, resolved = _policy_and_config(composed, ev, pol, checkpoint, overrides)
+    settings = _episode_settings(resolved, ev, checkpoint, ckpt)
+    records, traces, seconds = _run_pools(settings, policy, ev, pol.name)
+    metrics = summarize(records, seconds)
+    result: dict[str, Any] = {
+        "policy": pol.name,
+        "checkpoint": checkpoint,
+        "actions": ev.actions if pol.name in LEARNED else None,
+        "trained": None
+        if ckpt is None
+        else {"algo": ckpt["algo"], "frames": ckpt.get("frames"), "seed": ckpt["config"].get("seed")},
+        **metrics,
+        "wall_seconds": time.perf_counter() - started,
+        "command": "python eval.py " + " ".join(overrides) if overrides else None,
+        "config": resolved,
+    }
+    out_dir = Path(output_dir)
+    _write_outputs(out_dir, result, records, traces, ev)
+    if echo:
+        where = (
+            settings.map.path
+            if settings.map.kind == "movingai"
+            else f"random {settings.map.height}x{settings.map.width}"
+        )
+        name = pol.name if result["actions"] is None else f"{pol.name} ({ev.actions})"
+        title = f"policy={name}  map={where}  env={settings.env.name}  -> {out_dir}"
+        print(format_table(metrics, title=title))
+    return result
+
+
+def _policy_and_config(
+    composed: dict[str, Any],
+    ev: EvalSettings,
+    pol: PolicySettings,
+    checkpoint: str | None,
+    overrides: list[str],
+) -> tuple[Policy, dict[str, Any] | None, dict[str, Any]]:
+    """The policy, the checkpoint payload (learned policies) and the config the episodes run under: for a
+    learned policy the checkpoint's env config with the command line's groups and keys on top, checked
+    against what the model was trained with."""
+    if pol.name not in LEARNED:
+        return build_policy(pol.name, ev.seed, ev.device), None, composed
+    policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions)  # type: ignore[arg-type]
+    stored = ckpt["config"]
+    train_seed = stored.get("seed")
+    if train_seed is not None and train_seed == ev.seed:
+        raise ValueError(
+            f"config key 'eval.seed' ({ev.seed}) equals the training seed of {checkpoint}; "
+            f"evaluate on worlds the model has not trained on"
+        )
+    resolved = merge_env_config(composed, stored, overrides)
+    # What the model's inputs mean must match training (checkpoint.INPUT_KEYS).
+    mismatch = config_differences(stored, resolved, keys=INPUT_KEYS)
+    if mismatch:
+        key, then, now = mismatch[0]
+        raise ValueError(
+            f"config key '{key}' is {now!r} but {checkpoint} was trained with {key}={then!r}: "
+            f"the model's inputs would not mean what it learnt; evaluate it with {key}={then}"
+        )
+    return policy, ckpt, resolved
+
+
+def _episode_settings(
+    resolved: dict[str, Any], ev: EvalSettings, checkpoint: str | None, ckpt: dict[str, Any] | None
+) -> WorldSettings:
+    """What the episodes really run under: one pass over never-seen worlds, seeded ``eval.seed``
+    (``resolved`` is updated to say so, as ``eval.json`` records it)."""
     resolved["seed"] = ev.seed
     resolved["map"] = {
         **resolved.get("map", {}),
@@ -190,8 +236,18 @@ def _evaluate(
             f"{tuple(ckpt['obs_shape'])}, but fov.size={settings.fov.size}, "
             f"fov.stack={settings.fov.stack} give {obs_shape(settings)}"
         )
-    records, traces, seconds = [], [], 0.0
-    bar = tqdm(total=ev.episodes, desc=f"eval {pol.name}", unit="ep", disable=not ev.progress, leave=False)
+    return settings
+
+
+def _run_pools(
+    settings: WorldSettings, policy: Policy, ev: EvalSettings, name: str
+) -> tuple[list[EpisodeRecord], list[EpisodeTrace], float]:
+    """``eval.episodes`` episodes in pools of at most ``eval.pool_size`` worlds, pool ``c`` seeded
+    ``eval.seed + c``: the records and traces in episode order and the policy's decision seconds."""
+    records: list[EpisodeRecord] = []
+    traces: list[EpisodeTrace] = []
+    seconds = 0.0
+    bar = tqdm(total=ev.episodes, desc=f"eval {name}", unit="ep", disable=not ev.progress, leave=False)
     first = 0
     for c, size in enumerate(_chunks(ev.episodes, ev.pool_size)):
         seed = ev.seed + c
@@ -208,48 +264,35 @@ def _evaluate(
         first += size
         env.close()
     bar.close()
+    return records, traces, seconds
 
-    metrics = summarize(records, seconds)
-    result: dict[str, Any] = {
-        "policy": pol.name,
-        "checkpoint": checkpoint,
-        "actions": ev.actions if pol.name in LEARNED else None,
-        "trained": None
-        if ckpt is None
-        else {"algo": ckpt["algo"], "frames": ckpt.get("frames"), "seed": ckpt["config"].get("seed")},
-        **metrics,
-        "wall_seconds": time.perf_counter() - started,
-        "command": "python eval.py " + " ".join(overrides) if overrides else None,
-        "config": resolved,
-    }
-    out_dir = Path(output_dir)
+
+def _write_outputs(
+    out_dir: Path,
+    result: dict[str, Any],
+    records: list[EpisodeRecord],
+    traces: list[EpisodeTrace],
+    ev: EvalSettings,
+) -> None:
+    """``episodes.csv``, ``eval.json`` and the renders of the first ``eval.render`` episodes."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(out_dir / "episodes.csv", lambda tmp: write_episodes_csv(records, tmp))
     write_atomic(out_dir / "eval.json", lambda tmp: tmp.write_text(json.dumps(result, indent=2)))
-    if traces:
-        render_dir = out_dir / "renders"
-        render_dir.mkdir(exist_ok=True)
-        for episode, trace in enumerate(traces):  # traces are episodes 0 .. eval.render - 1
-            stem = render_dir / f"episode_{episode:04d}"
-            save_episode(
-                trace,
-                stem.with_suffix(".gif"),
-                stem.with_suffix(".png"),
-                fps=ev.fps,
-                trail=ev.trail,
-                cell_px=ev.cell_px,
-                max_frames=ev.max_frames,
-            )
-    if echo:
-        where = (
-            settings.map.path
-            if settings.map.kind == "movingai"
-            else f"random {settings.map.height}x{settings.map.width}"
+    if not traces:
+        return
+    render_dir = out_dir / "renders"
+    render_dir.mkdir(exist_ok=True)
+    for episode, trace in enumerate(traces):  # traces are episodes 0 .. eval.render - 1
+        stem = render_dir / f"episode_{episode:04d}"
+        save_episode(
+            trace,
+            stem.with_suffix(".gif"),
+            stem.with_suffix(".png"),
+            fps=ev.fps,
+            trail=ev.trail,
+            cell_px=ev.cell_px,
+            max_frames=ev.max_frames,
         )
-        name = pol.name if result["actions"] is None else f"{pol.name} ({ev.actions})"
-        title = f"policy={name}  map={where}  env={settings.env.name}  -> {out_dir}"
-        print(format_table(metrics, title=title))
-    return result
 
 
 __all__ = ["EvalSettings", "build_policy", "evaluate", "load_learned_policy"]

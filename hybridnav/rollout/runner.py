@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 
 from hybridnav.config import WorldSettings
 from hybridnav.env.grid_env import MOVES, GridNavEnv
@@ -107,55 +108,99 @@ def run_episodes(
         )
     if episodes > env.pool.size and not env.pool.fixed:
         raise ValueError(f"run_episodes: {episodes} episodes but the env's pool holds {env.pool.size} worlds")
-    width = env.width
     result = RunResult()
     td = env.reset()
-    state = env.state()
-    episode = torch.arange(n) + first_episode  # (N,) global episode index of each env
+    book = _Episodes(env, first_episode, record)
+    policy.reset(env, torch.arange(n, device=env.device))
+    book.start(torch.arange(n), env.state())
     drawn = n
-    active = torch.ones(n, dtype=torch.bool)
-    ret = torch.zeros(n, dtype=torch.float64)
-    collided = torch.zeros(n, dtype=torch.bool)
-    world = state.world_id.cpu()  # (N,) pool index of each env's world
-    dev = env.device
-    moves = torch.tensor(MOVES, dtype=torch.int64, device=dev)  # (5, 2) action -> (d_row, d_col)
-    first_hit = torch.full((n,), NO_COLLISION, dtype=torch.int64, device=dev)  # kind of 1st collision
-    history = torch.zeros(n, STUCK_WINDOW, dtype=torch.int64, device=dev)  # robot cell after step t
-    env_ids = torch.arange(n, device=dev)
-    replan = env.settings.guidance.replan  # guidance.replan re-anchors P_l at the robot
-    traces: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
-    finished: list[EpisodeRecord] = []
-    finished_traces: dict[int, EpisodeTrace] = {}
+    while bool(book.active.any()):
+        action = _timed_act(policy, env, td, book.active, result)
+        td.set("action", action)
+        before = book.state  # the snapshot of the state the action was chosen in
+        out = env.step(td)["next"]
+        book.step(before, env.state(), action, out)
+        ended = book.ended(out)
+        if ended.numel():
+            book.finish(ended, out, policy.name, seed, progress)
+            # Restart finished envs on the next worlds of the queue, never past the pool.
+            restart = ended[: max(0, episodes - drawn)]
+            book.active[ended] = False
+            if restart.numel():
+                td = _restart(env, out, restart)
+                book.restart(restart, first_episode + drawn, env.state())
+                drawn += restart.numel()
+                policy.reset(env, restart.to(env.device))
+                continue
+        td = out
+    result.records = sorted(book.records, key=lambda r: r.episode)
+    result.traces = [book.finished_traces[k] for k in sorted(book.finished_traces)]
+    return result
 
-    def start_traces(ids: torch.Tensor, st: EnvState) -> None:
+
+def _timed_act(
+    policy: Policy, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor, result: RunResult
+) -> torch.Tensor:
+    """The policy's actions (N,), its decision time charged to ``result.policy_seconds``: a batched
+    policy decides for all N envs at once, so each live env is charged 1/N of the call (envs idling
+    after their last episode do not inflate the time per decision)."""
+    n = env.num_envs
+    t0 = time.perf_counter()
+    action = policy.act(env, td, active.to(env.device))
+    spent = time.perf_counter() - t0
+    result.policy_seconds += spent * int(active.sum()) / n if policy.batched else spent
+    return action
+
+
+def _restart(env: GridNavEnv, out: TensorDictBase, restart: torch.Tensor) -> TensorDictBase:
+    """Reset the envs ``restart`` (k,) onto the next worlds of the queue. TorchRL's partial reset fills
+    the envs it does not reset from the tensordict it is given: the latest output, so that those envs
+    keep their current observation."""
+    mask = torch.zeros(env.num_envs, dtype=torch.bool)
+    mask[restart] = True
+    return env.reset(out.clone().set("_reset", mask.unsqueeze(1).to(env.device)))
+
+
+class _Episodes:
+    """The bookkeeping of the N episodes in flight, batched over envs: each env's global episode index,
+    return, collision flag, world, the kind of its first collision, a ring buffer of the robot's last
+    :data:`STUCK_WINDOW` cells, and the traces of recorded episodes; the finished records."""
+
+    def __init__(self, env: GridNavEnv, first_episode: int, record: int):
+        n, dev = env.num_envs, env.device
+        self.env, self.record, self.width = env, record, env.width
+        self.state = env.state()
+        self.episode = torch.arange(n) + first_episode  # (N,) global episode index of each env
+        self.active = torch.ones(n, dtype=torch.bool)
+        self.ret = torch.zeros(n, dtype=torch.float64)
+        self.collided = torch.zeros(n, dtype=torch.bool)
+        self.world = self.state.world_id.cpu()  # (N,) pool index of each env's world
+        self.moves = torch.tensor(MOVES, dtype=torch.int64, device=dev)  # (5, 2) action -> (d_row, d_col)
+        self.first_hit = torch.full((n,), NO_COLLISION, dtype=torch.int64, device=dev)  # 1st collision kind
+        self.history = torch.zeros(n, STUCK_WINDOW, dtype=torch.int64, device=dev)  # robot cell after step t
+        self.env_ids = torch.arange(n, device=dev)
+        self.traces: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        self.records: list[EpisodeRecord] = []
+        self.finished_traces: dict[int, EpisodeTrace] = {}
+
+    def start(self, ids: torch.Tensor, st: EnvState) -> None:
+        """Start the traces of the envs ``ids`` whose episode is recorded."""
         for i in ids.tolist():
-            if int(episode[i]) < record:
-                traces[i] = (
+            if int(self.episode[i]) < self.record:
+                self.traces[i] = (
                     [st.pos[i].cpu().numpy()],
-                    [np.stack(cell_to_rc(st.obstacle_cells[i].cpu().numpy(), width), -1)],
+                    [np.stack(cell_to_rc(st.obstacle_cells[i].cpu().numpy(), self.width), -1)],
                 )
 
-    all_ids = torch.arange(n)
-    policy.reset(env, all_ids.to(env.device))
-    start_traces(all_ids, state)
-    while bool(active.any()):
-        t0 = time.perf_counter()
-        action = policy.act(env, td, active.to(env.device))
-        spent = time.perf_counter() - t0
-        n_active = int(active.sum())
-        # A batched policy decides for all N envs at once: charge each live env 1/N of the call,
-        # so envs idling after their last episode do not inflate the time per decision.
-        result.policy_seconds += spent * n_active / n if policy.batched else spent
-        td.set("action", action)
-        before = state  # the snapshot of the state the action was chosen in
-        out = env.step(td)["next"]
-        state = env.state()
-        # Outcome bookkeeping, batched over envs: the robot's cell after this step into its ring
-        # slot, and the kind of the first collision of each live episode.
-        history[env_ids, (state.steps - 1) % STUCK_WINDOW] = state.cell
-        new_hit = out["collision"].reshape(n) & active.to(dev) & (first_hit == NO_COLLISION)
+    def step(self, before: EnvState, state: EnvState, action: torch.Tensor, out: TensorDictBase) -> None:
+        """One env step: the robot's cell into its ring slot, the kind of each live episode's first
+        collision, the returns and the traces."""
+        n, dev, active = self.env.num_envs, self.env.device, self.active
+        self.state = state
+        self.history[self.env_ids, (state.steps - 1) % STUCK_WINDOW] = state.cell
+        new_hit = out["collision"].reshape(n) & active.to(dev) & (self.first_hit == NO_COLLISION)
         if bool(new_hit.any()):
-            target = before.pos + moves[action.to(dev).reshape(n).long()]  # (N, 2)
+            target = before.pos + self.moves[action.to(dev).reshape(n).long()]  # (N, 2)
             kind = collision_kind(
                 before.pos, target, before.obstacle_cells, state.obstacle_cells, state.blocked
             )
@@ -164,89 +209,84 @@ def run_episodes(
                     "run_episodes: the env reported a collision that no outcome class explains "
                     "(not a static cell, the map edge or a moving obstacle's cell); env contract changed?"
                 )
-            first_hit = torch.where(new_hit, kind, first_hit)
-        ret += torch.where(active, out["reward"].reshape(n).cpu().double(), 0.0)
-        collided |= out["collision"].reshape(n).cpu() & active
-        done = out["done"].reshape(n).cpu() & active
-        if traces:
+            self.first_hit = torch.where(new_hit, kind, self.first_hit)
+        self.ret += torch.where(active, out["reward"].reshape(n).cpu().double(), 0.0)
+        self.collided |= out["collision"].reshape(n).cpu() & active
+        if self.traces:
             pos_np, cells_np = state.pos.cpu().numpy(), state.obstacle_cells.cpu().numpy()
-            for i, (robot, obs) in traces.items():
+            for i, (robot, obs) in self.traces.items():
                 if active[i]:
                     robot.append(pos_np[i].copy())
-                    obs.append(np.stack(cell_to_rc(cells_np[i], width), -1))
-        ended = done.nonzero().squeeze(1)
-        if ended.numel():
-            success = out["success"].reshape(n).cpu()
-            truncated = out["truncated"].reshape(n).cpu()
-            e = ended.to(dev)
-            # the ended envs still hold their episodes' worlds: the state describes them
-            lost = ~guidance_in_view(
-                state.pos[e], state.guidance[e], state.path_len[e], state.progress[e], state.goal[e],
-                env.half, width,
-            )  # fmt: skip
-            if replan:  # the guidance shown starts at the robot's own cell: it always has one to follow
-                lost[:] = False
-            distinct = distinct_recent_cells(history[e], state.steps[e], state.cell[e])
-            outcome = episode_outcome(
-                success[ended].to(dev), first_hit[e], truncated[ended].to(dev), lost, distinct
-            ).tolist()
-            start_cell, goal_cell = state.start.cpu(), state.goal.cpu()
-            path_len, steps = state.path_len.cpu(), state.steps.cpu()
-            for j, i in enumerate(ended.tolist()):
-                sr, sc = cell_to_rc(int(start_cell[i]), width)
-                gr, gc = cell_to_rc(int(goal_cell[i]), width)
-                rec = EpisodeRecord(
-                    episode=int(episode[i]),
-                    seed=seed,
-                    world=int(world[i]),
-                    success=bool(success[i]),
-                    collision=bool(collided[i]),
-                    timeout=bool(truncated[i]),
-                    outcome=OUTCOMES[outcome[j]],
-                    steps=int(steps[i]),
-                    optimal_length=int(path_len[i]),
-                    manhattan=abs(sr - gr) + abs(sc - gc),
-                    ret=float(ret[i]),
+                    obs.append(np.stack(cell_to_rc(cells_np[i], self.width), -1))
+
+    def ended(self, out: TensorDictBase) -> torch.Tensor:
+        """(k,) the live envs whose episode ended in this step."""
+        return (out["done"].reshape(self.env.num_envs).cpu() & self.active).nonzero().squeeze(1)
+
+    def finish(self, ended: torch.Tensor, out: TensorDictBase, policy: str, seed: int, progress) -> None:
+        """Classify and record the episodes of the envs ``ended`` (they still hold their episodes' worlds:
+        the state describes them)."""
+        env, state, width, dev = self.env, self.state, self.width, self.env.device
+        n = env.num_envs
+        success = out["success"].reshape(n).cpu()
+        truncated = out["truncated"].reshape(n).cpu()
+        e = ended.to(dev)
+        lost = ~guidance_in_view(
+            state.pos[e], state.guidance[e], state.path_len[e], state.progress[e], state.goal[e],
+            env.half, width,
+        )  # fmt: skip
+        if (
+            env.settings.guidance.replan
+        ):  # the guidance shown starts at the robot's cell: always one to follow
+            lost[:] = False
+        distinct = distinct_recent_cells(self.history[e], state.steps[e], state.cell[e])
+        outcome = episode_outcome(
+            success[ended].to(dev), self.first_hit[e], truncated[ended].to(dev), lost, distinct
+        ).tolist()
+        start_cell, goal_cell = state.start.cpu(), state.goal.cpu()
+        path_len, steps = state.path_len.cpu(), state.steps.cpu()
+        for j, i in enumerate(ended.tolist()):
+            sr, sc = cell_to_rc(int(start_cell[i]), width)
+            gr, gc = cell_to_rc(int(goal_cell[i]), width)
+            rec = EpisodeRecord(
+                episode=int(self.episode[i]),
+                seed=seed,
+                world=int(self.world[i]),
+                success=bool(success[i]),
+                collision=bool(self.collided[i]),
+                timeout=bool(truncated[i]),
+                outcome=OUTCOMES[outcome[j]],
+                steps=int(steps[i]),
+                optimal_length=int(path_len[i]),
+                manhattan=abs(sr - gr) + abs(sc - gc),
+                ret=float(self.ret[i]),
+            )
+            self.records.append(rec)
+            if i in self.traces:
+                robot, obs = self.traces.pop(i)
+                self.finished_traces[rec.episode] = EpisodeTrace(
+                    blocked=state.blocked[i].cpu().numpy(),
+                    robot=np.stack(robot),
+                    obstacles=np.stack(obs),
+                    guidance=state.guidance_rc(i),
+                    goal=(gr, gc),
+                    title=outcome_title(policy, rec),
+                    fov=env.fov,
+                    outcome="success" if rec.success else "collision" if rec.collision else "timeout",
                 )
-                finished.append(rec)
-                if i in traces:
-                    robot, obs = traces.pop(i)
-                    finished_traces[rec.episode] = EpisodeTrace(
-                        blocked=state.blocked[i].cpu().numpy(),
-                        robot=np.stack(robot),
-                        obstacles=np.stack(obs),
-                        guidance=state.guidance_rc(i),
-                        goal=(gr, gc),
-                        title=outcome_title(policy.name, rec),
-                        fov=env.fov,
-                        outcome="success" if rec.success else "collision" if rec.collision else "timeout",
-                    )
-                if progress is not None:
-                    progress.update(1)
-            # Restart finished envs on the next worlds of the queue, never past the pool.
-            restart = ended[: max(0, episodes - drawn)]
-            active[ended] = False
-            if restart.numel():
-                mask = torch.zeros(n, dtype=torch.bool)
-                mask[restart] = True
-                episode[restart] = torch.arange(restart.numel()) + first_episode + drawn
-                drawn += restart.numel()
-                # TorchRL's partial reset fills the envs it does not reset from the tensordict it is
-                # given: pass the latest output, so that those envs keep their current observation.
-                td = env.reset(out.clone().set("_reset", mask.unsqueeze(1).to(env.device)))
-                state = env.state()
-                world[restart] = state.world_id[restart.to(env.device)].cpu()
-                ret[restart] = 0.0
-                collided[restart] = False
-                first_hit[restart.to(dev)] = NO_COLLISION
-                active[restart] = True
-                policy.reset(env, restart.to(env.device))
-                start_traces(restart, state)
-                continue
-        td = out
-    result.records = sorted(finished, key=lambda r: r.episode)
-    result.traces = [finished_traces[k] for k in sorted(finished_traces)]
-    return result
+            if progress is not None:
+                progress.update(1)
+
+    def restart(self, restart: torch.Tensor, next_episode: int, state: EnvState) -> None:
+        """The envs ``restart`` (k,) began episodes ``next_episode, next_episode + 1, ...``."""
+        self.state = state
+        self.episode[restart] = torch.arange(restart.numel()) + next_episode
+        self.world[restart] = state.world_id[restart.to(self.env.device)].cpu()
+        self.ret[restart] = 0.0
+        self.collided[restart] = False
+        self.first_hit[restart.to(self.env.device)] = NO_COLLISION
+        self.active[restart] = True
+        self.start(restart, state)
 
 
 class EvaluationSet:

@@ -20,12 +20,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from hybridnav.checkpoint import (
-    FORMAT_VERSION,
-    config_differences,
-    load_checkpoint,
-    save_checkpoint,
-)
+from hybridnav.checkpoint import build_payload, config_differences, load_checkpoint, save_checkpoint
 from hybridnav.config import obs_shape
 from hybridnav.env import GridNavEnv
 from hybridnav.models import action_spec
@@ -185,7 +180,6 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     settings = run_settings(config)
     t = settings.train
     run_dir = Path(run_dir)
-    ckpt_dir = run_dir / "checkpoints"
     shape = list(obs_shape(settings.world))  # one observation, [2 * N_t, S, S] (stored as a list)
 
     plan = plan_resume(t.resume, run_dir)  # train.resume: null, auto (this run dir's last.pt) or a path
@@ -209,90 +203,161 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     if t.num_threads is not None:
         torch.set_num_threads(t.num_threads)
     torch.manual_seed(settings.seed)
-    env_seed = settings.seed
+    run = _Run(settings, config, shape, run_dir, total_frames, device, worlds)
+    try:
+        run.start(resume, plan)
+        with StopRequest() as stop:
+            log.info(
+                "training %s for %d frames (%d batches of %d) on %s in %s, run dir %s",
+                settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, t.precision,
+                run_dir,
+            )  # fmt: skip
+            stopped_by = run.loop(stop)
+            if stopped_by is None:
+                run.evaluate()
+            run.run_log.flush()
+            save_checkpoint(run.last_path, run.payload(last=True))
+    finally:
+        run.close()
+    p = run.progress
+    if stopped_by:
+        log.warning("stopped by %s at frame %d; checkpoint %s", stopped_by, p.frames, run.last_path)
+    else:
+        log.info(
+            "done: %d frames, eval success %.1f%% (best %.1f%%)", p.frames, 100 * p.last_eval, 100 * p.best
+        )
+    return TrainResult(p.frames, p.batches, p.best, p.last_eval, run.last_path, stopped_by)
 
-    # Create the algorithm (networks, loss, optimizer, buffer). The periodic greedy evaluation runs
-    # eval.py's episode runner on a fixed set of worlds (seed + eval_seed_offset) and scores it with
-    # eval.py's metrics, so best.pt is chosen by what eval.py reports.
-    evaluator = EvaluationSet(
-        settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device, worlds=worlds
-    )
-    algo = build_algorithm(settings, shape, action_spec(device), device)
-    frames, batches, best, last_eval = 0, 0, None, None
-    save_replay = t.save_replay_buffer and hasattr(algo, "replay_state")  # DQN's buffer in last.pt
-    exact = False  # continue the stored episodes in flight (the checkpoint's run state)
-    if resume is not None:
-        algo.load_state_dict(resume)
-        frames, batches = int(resume["frames"]), int(resume.get("batches", 0))
-        best = resume.get("best_eval_success")
-        if "replay_buffer" in resume:
-            algo.load_replay_state(resume["replay_buffer"])
-        why_not = run_state.why_not_exact(resume, settings)
-        exact = why_not is None
-        if not exact:  # fresh worlds, reproducible from the checkpoint's RNG state
-            log.warning("resuming from %s with fresh training worlds, not exactly: %s", plan.path, why_not)
+
+@dataclass
+class _Progress:
+    """Where a run stands: frames and batches trained, the best and the latest greedy eval success."""
+
+    frames: int = 0
+    batches: int = 0
+    best: float | None = None
+    last_eval: float | None = None
+
+
+class _Run:
+    """One training run's parts and state, in the order :func:`train` uses them: :meth:`start` (resume,
+    logger, imitation warm start, collector), :meth:`loop` (collect, update, log, evaluate,
+    checkpoint), :meth:`evaluate`, :meth:`payload`, :meth:`close`."""
+
+    def __init__(
+        self,
+        settings: RunSettings,
+        config: dict[str, Any],
+        shape: list[int],
+        run_dir: Path,
+        total_frames: int,
+        device: torch.device,
+        worlds: Worlds | None,
+    ):
+        t = settings.train
+        self.settings, self.config, self.shape, self.device, self.worlds = (
+            settings,
+            config,
+            shape,
+            device,
+            worlds,
+        )
+        self.run_dir, self.total_frames = run_dir, total_frames
+        self.ckpt_dir = run_dir / "checkpoints"
+        self.last_path = self.ckpt_dir / "last.pt"
+        self.progress = _Progress()
+        # Create the algorithm (networks, loss, optimizer, buffer). The periodic greedy evaluation runs
+        # eval.py's episode runner on a fixed set of worlds (seed + eval_seed_offset) and scores it with
+        # eval.py's metrics, so best.pt is chosen by what eval.py reports.
+        self.evaluator = EvaluationSet(
+            settings.world, t.eval_episodes, settings.seed + t.eval_seed_offset, device, worlds=worlds
+        )
+        self.algo = build_algorithm(settings, shape, action_spec(device), device)
+        self.save_replay = t.save_replay_buffer and hasattr(
+            self.algo, "replay_state"
+        )  # DQN's buffer in last.pt
+        self.greedy = LearnedPolicy(self.algo.greedy(), settings.algo.name)  # argmax actions, as eval.py's
+        # after an imitation warm start the first PPO batches train the critic only (a resumed run too)
+        self.warmup_batches = settings.imitation.critic_warmup_batches if t.imitation is not None else 0
+        self.collector: Any = None
+        self.tracker = EpisodeTracker()
+        self.run_log: RunLogger | None = None
+
+    def start(self, resume: dict[str, Any] | None, plan: Any) -> None:
+        """Restore a checkpoint (if resuming), open the logger, warm-start by imitation (a fresh run with
+        ``train.imitation``), create the collector."""
+        s, t, device = self.settings, self.settings.train, self.device
+        env_seed = s.seed
+        exact = False  # continue the stored episodes in flight (the checkpoint's run state)
+        if resume is not None:
+            p, algo = self.progress, self.algo
+            algo.load_state_dict(resume)
+            p.frames, p.batches = int(resume["frames"]), int(resume.get("batches", 0))
+            p.best = resume.get("best_eval_success")
+            if "replay_buffer" in resume:
+                algo.load_replay_state(resume["replay_buffer"])
+            why_not = run_state.why_not_exact(resume, s)
+            exact = why_not is None
+            if not exact:  # fresh worlds, reproducible from the checkpoint's RNG state
+                log.warning(
+                    "resuming from %s with fresh training worlds, not exactly: %s", plan.path, why_not
+                )
+                run_state.restore_rng(resume["rng"], device)
+                env_seed = int(torch.randint(2**31 - 1, (1,)))
+            log.info(
+                "resumed from %s at frame %d%s", plan.path, p.frames, " in place" if plan.in_place else ""
+            )
+        # continue this run dir's event stream and best.pt; train.resume=auto with no last.pt yet also
+        # continues (from frame 0) the logs of a start that died before its first checkpoint, so no step
+        # appears twice
+        in_place = plan.in_place if resume is not None else plan.auto and has_logs(self.run_dir)
+        self.run_log = RunLogger(
+            self.run_dir, s.logger, self.total_frames, self.progress.frames, t.progress, t.log_every, in_place
+        )
+        self.run_log.log_config(self.config, ("eval/success_rate", "train/success_rate"))
+        self.warm_start = t.imitation is not None and resume is None
+        if self.warm_start:
+            # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
+            tick = time.perf_counter()
+            run_log = self.run_log
+            imitation.warm_start(
+                self.algo.actor_net, t.imitation, s.imitation, s.world, s.seed, device,
+                log_fn=lambda values, r: run_log.scalars(values, r),
+            )  # fmt: skip
+            run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
+        # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
+        frames_left = self.total_frames - self.progress.frames
+        self.collector = _make_collector(s, self.algo.policy, env_seed, device, self.worlds, frames_left)
+        if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
+            run_state.restore(resume, self.collector, self.tracker)
             run_state.restore_rng(resume["rng"], device)
-            env_seed = int(torch.randint(2**31 - 1, (1,)))
-        log.info("resumed from %s at frame %d%s", plan.path, frames, " in place" if plan.in_place else "")
 
-    def payload(last: bool = False) -> dict[str, Any]:
-        """The checkpoint; ``last``: last.pt, which also holds the replay buffer with
-        ``train.save_replay_buffer`` (best.pt never does)."""
-        replay = {"replay_buffer": algo.replay_state()} if last and save_replay else {}
-        return {
-            "format": FORMAT_VERSION,
-            "algo": settings.algo.name,
-            **algo.state_dict(),
-            "config": config,
-            "frames": frames,
-            "batches": batches,
-            "best_eval_success": best,
-            "run_state": run_state.capture(collector, tracker),
-            **replay,
-            "obs_shape": shape,
-            "num_actions": 5,
-            "rng": {
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
-            },
-        }
+    def payload(self, last: bool = False) -> dict[str, Any]:
+        """The checkpoint (:func:`hybridnav.checkpoint.build_payload`); ``last``: last.pt, which also
+        holds the replay buffer with ``train.save_replay_buffer`` (best.pt never does)."""
+        p = self.progress
+        return build_payload(
+            algo=self.settings.algo.name,
+            learner_state=self.algo.state_dict(),
+            config=self.config,
+            frames=p.frames,
+            batches=p.batches,
+            best_eval_success=p.best,
+            run_state=run_state.capture(self.collector, self.tracker),
+            obs_shape=self.shape,
+            device=self.device,
+            replay_buffer=self.algo.replay_state() if last and self.save_replay else None,
+        )
 
-    # continue this run dir's event stream and best.pt; train.resume=auto with no last.pt yet also continues
-    # (from frame 0) the logs of a start that died before its first checkpoint, so no step appears twice
-    in_place = plan.in_place if resume is not None else plan.auto and has_logs(run_dir)
-    run_log = RunLogger(run_dir, settings.logger, total_frames, frames, t.progress, t.log_every, in_place)
-    run_log.log_config(config, ("eval/success_rate", "train/success_rate"))
-    # after an imitation warm start the first PPO batches train the critic only (a resumed run too)
-    warmup_batches = settings.imitation.critic_warmup_batches if t.imitation is not None else 0
-    warm_start = t.imitation is not None and resume is None
-    if warm_start:
-        # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
-        tick = time.perf_counter()
-        imitation.warm_start(
-            algo.actor_net, t.imitation, settings.imitation, settings.world, settings.seed, device,
-            log_fn=lambda values, r: run_log.scalars(values, r),
-        )  # fmt: skip
-        run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
-
-    # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
-    collector = _make_collector(settings, algo.policy, env_seed, device, worlds, total_frames - frames)
-    tracker = EpisodeTracker()
-    if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
-        run_state.restore(resume, collector, tracker)
-        run_state.restore_rng(resume["rng"], device)
-    last_path = ckpt_dir / "last.pt"
-    # the schedules of the uninterrupted run: the first multiple of the period after the current frame
-    next_eval = (frames // t.eval_every + 1) * t.eval_every if t.eval_every else None
-    next_ckpt = (frames // t.checkpoint_every + 1) * t.checkpoint_every if t.checkpoint_every else None
-    greedy = LearnedPolicy(algo.greedy(), settings.algo.name)  # argmax actions, as eval.py's greedy
-    stopped_by = None
-
-    def evaluate() -> None:
-        nonlocal best, last_eval
-        with full_precision(algo.networks):  # evaluations in float32, as eval.py's, at any train.precision
-            run = evaluator.run(greedy, record=1 if t.eval_image else 0)
+    def evaluate(self) -> None:
+        """The greedy evaluation on the fixed eval worlds: its scalars, one episode's picture, and best.pt
+        of *this* run dir (a resumed run writes its own at its first evaluation, then whenever the best
+        over the whole run, the checkpoint's included, improves)."""
+        p, t, run_log = self.progress, self.settings.train, self.run_log
+        with full_precision(self.algo.networks):  # in float32, as eval.py's, at any train.precision
+            run = self.evaluator.run(self.greedy, record=1 if t.eval_image else 0)
         m = run.metrics()
-        last_eval = m["success_rate"]
+        p.last_eval = m["success_rate"]
         run_log.scalars(
             {
                 "eval/success_rate": m["success_rate"],
@@ -300,73 +365,69 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
                 "eval/episode_reward": m["average_reward"],
                 "eval/episode_length": m["average_steps"],
             },
-            frames,
+            p.frames,
         )
         if run.traces:  # the first episode, drawn as eval.py's renders draw it
-            run_log.image("eval/episode", render_episode_image(run.traces[0]), frames)
-        # best.pt of *this* run dir: a resumed run writes its own at its first evaluation, then
-        # whenever the best over the whole run (the checkpoint's included) improves
-        if best is None or last_eval > best or not (ckpt_dir / "best.pt").exists():
-            best = last_eval if best is None else max(best, last_eval)
-            save_checkpoint(ckpt_dir / "best.pt", payload())
+            run_log.image("eval/episode", render_episode_image(run.traces[0]), p.frames)
+        if p.best is None or p.last_eval > p.best or not (self.ckpt_dir / "best.pt").exists():
+            p.best = p.last_eval if p.best is None else max(p.best, p.last_eval)
+            save_checkpoint(self.ckpt_dir / "best.pt", self.payload())
 
-    try:
-        with StopRequest() as stop:
-            log.info(
-                "training %s for %d frames (%d batches of %d) on %s in %s, run dir %s",
-                settings.algo.name, total_frames, total_batches, t.frames_per_batch, device, t.precision,
-                run_dir,
-            )  # fmt: skip
-            if warm_start:
-                evaluate()  # the warm-started policy, at frame 0
+    def loop(self, stop: StopRequest) -> str | None:
+        """Batches until the frame budget is spent or a stop signal arrives (its name is returned)."""
+        p, t = self.progress, self.settings.train
+        # the schedules of the uninterrupted run: the first multiple of the period after the current frame
+        next_eval = (p.frames // t.eval_every + 1) * t.eval_every if t.eval_every else None
+        next_ckpt = (p.frames // t.checkpoint_every + 1) * t.checkpoint_every if t.checkpoint_every else None
+        if self.warm_start:
+            self.evaluate()  # the warm-started policy, at frame 0
+        tick = time.perf_counter()
+        iterator = iter(self.collector)
+        while p.frames < self.total_frames:
+            logs = self._update(next(iterator), tick)
+            self.run_log.scalars(logs, p.frames)
+            if next_eval is not None and p.frames >= next_eval and p.frames < self.total_frames:
+                next_eval += t.eval_every * math.ceil((p.frames - next_eval + 1) / t.eval_every)
+                self.evaluate()
+            if next_ckpt is not None and p.frames >= next_ckpt:
+                next_ckpt += t.checkpoint_every * math.ceil((p.frames - next_ckpt + 1) / t.checkpoint_every)
+                self.run_log.flush()  # every point up to the checkpoint's frame is on disk before it
+                save_checkpoint(self.last_path, self.payload(last=True))
+            self.run_log.progress(p.frames, logs["train/fps"], self.tracker.recent_success, p.last_eval)
+            if stop:
+                return stop.signal_name
             tick = time.perf_counter()
-            iterator = iter(collector)
-            while frames < total_frames:
-                batch = next(iterator)
-                t_collected = time.perf_counter()
-                n = batch.numel()
-                logs = tracker.update(batch)
-                algo.on_batch(n)
-                algo.set_progress(frames / total_frames)
-                try:
-                    if batches < warmup_batches:  # after a warm start the critic catches up first
-                        logs.update(algo.update(batch, train_actor=False))
-                    else:
-                        logs.update(algo.update(batch))
-                except DivergedError as err:
-                    kept = f"last good checkpoint: {last_path}" if last_path.exists() else "no checkpoint yet"
-                    raise DivergedError(f"training diverged at frame {frames}: {err}; {kept}") from err
-                if t.collector == "multi":
-                    collector.update_policy_weights_()
-                frames += n
-                batches += 1
-                now = time.perf_counter()
-                logs["train/fps"] = n / (now - tick)
-                logs["time/collect_fps"] = n / max(t_collected - tick, 1e-9)
-                logs["time/update_fps"] = n / max(now - t_collected, 1e-9)
-                run_log.scalars(logs, frames)
-                if next_eval is not None and frames >= next_eval and frames < total_frames:
-                    next_eval += t.eval_every * math.ceil((frames - next_eval + 1) / t.eval_every)
-                    evaluate()
-                if next_ckpt is not None and frames >= next_ckpt:
-                    next_ckpt += t.checkpoint_every * math.ceil((frames - next_ckpt + 1) / t.checkpoint_every)
-                    run_log.flush()  # every point up to the checkpoint's frame is on disk before it
-                    save_checkpoint(last_path, payload(last=True))
-                run_log.progress(frames, logs["train/fps"], tracker.recent_success, last_eval)
-                if stop:
-                    stopped_by = stop.signal_name
-                    break
-                tick = time.perf_counter()
-            if stopped_by is None:
-                evaluate()
-            run_log.flush()
-            save_checkpoint(last_path, payload(last=True))
-    finally:
-        collector.shutdown()
-        evaluator.close()
-        run_log.close()
-    if stopped_by:
-        log.warning("stopped by %s at frame %d; checkpoint %s", stopped_by, frames, last_path)
-    else:
-        log.info("done: %d frames, eval success %.1f%% (best %.1f%%)", frames, 100 * last_eval, 100 * best)
-    return TrainResult(frames, batches, best, last_eval, last_path, stopped_by)
+        return None
+
+    def _update(self, batch: Any, tick: float) -> dict[str, float]:
+        """One collected batch: episode stats, the algorithm's update, the frame counters; its logs."""
+        p, algo = self.progress, self.algo
+        t_collected = time.perf_counter()
+        n = batch.numel()
+        logs = self.tracker.update(batch)
+        algo.on_batch(n)
+        algo.set_progress(p.frames / self.total_frames)
+        try:
+            # after a warm start the critic catches up first
+            logs.update(algo.update(batch, train_actor=p.batches >= self.warmup_batches))
+        except DivergedError as err:
+            kept = (
+                f"last good checkpoint: {self.last_path}" if self.last_path.exists() else "no checkpoint yet"
+            )
+            raise DivergedError(f"training diverged at frame {p.frames}: {err}; {kept}") from err
+        if self.settings.train.collector == "multi":
+            self.collector.update_policy_weights_()
+        p.frames += n
+        p.batches += 1
+        now = time.perf_counter()
+        logs["train/fps"] = n / (now - tick)
+        logs["time/collect_fps"] = n / max(t_collected - tick, 1e-9)
+        logs["time/update_fps"] = n / max(now - t_collected, 1e-9)
+        return logs
+
+    def close(self) -> None:
+        if self.collector is not None:
+            self.collector.shutdown()
+        self.evaluator.close()
+        if self.run_log is not None:
+            self.run_log.close()
