@@ -358,7 +358,7 @@ def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
     assert not left, f"processes of the run still alive after it exited: {left}"
 
 
-def test_resume_accepts_checkpoints_older_than_the_new_keys():
+def test_resume_reads_missing_keys_as_their_implicit_defaults():
     """A checkpoint written before env.action_mask, guidance.replan, fov.moving_value, algo.anneal_lr,
     algo.ortho_init and the imitation node existed resumes under a config that keeps their defaults,
     and is refused when one of them changes."""

@@ -134,7 +134,7 @@ def test_one_table_of_names_per_group():
         assert set(built_from) == keys
 
 
-def test_the_slurm_launcher_config_still_composes():
+def test_the_slurm_launcher_config_composes():
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     with initialize_config_dir(config_dir=CONF, version_base=VERSION_BASE):
         overrides = ["hydra/launcher=slurm", "hydra.launcher.partition=cpu"]
@@ -184,7 +184,7 @@ def test_cli_bad_config_is_one_line_and_exit_2(tmp_path, args, line):
     assert not (tmp_path / "run" / "checkpoints").exists()
 
 
-def test_cli_full_error_still_shows_hydras_trace(tmp_path):
+def test_cli_full_error_shows_hydras_trace(tmp_path):
     proc = run_cli("fov.size=abc", f"hydra.run.dir={tmp_path}", env={**os.environ, "HYDRA_FULL_ERROR": "1"})
     assert proc.returncode == 1 and "Traceback" in proc.stderr and "ConfigCompositionException" in proc.stderr
 

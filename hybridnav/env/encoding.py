@@ -66,8 +66,8 @@ def encode_worlds(worlds: Worlds, half: int, replan: bool) -> PoolEncoding:
 
     Computed on the host (a compiled loop and numpy) and moved to the worlds' device, wherever the pool
     is generated. In the pool's background thread (``map.prefetch_thread``) torch ops would bring
-    torch's intra-op thread team in to compete with the env's step on the same cores (measured: a 35 %
-    slower fixed-pool step on 2 cores), while these stay on that one thread.
+    torch's intra-op thread team in to compete with the env's step on the same cores, while these stay
+    on that one thread.
     """
     dev = worlds.blocked.device
     blocked = worlds.blocked.cpu().numpy()

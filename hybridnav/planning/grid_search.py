@@ -163,7 +163,7 @@ def mark_blocked(blocked, h, w, mark):
 def _relax(mark, g, parent, stack, c, n, gn, opened, closer, top_cur, top_nxt):
     """Open ``n`` from ``c`` at cost ``gn`` unless it is blocked, expanded or already as cheap; push it
     on the current stack (same f) when the move is ``closer`` to the target, else on the next one."""
-    un = np.uintp(n)  # unsigned indices: no negative-index wraparound check per access (23 % faster)
+    un = np.uintp(n)  # unsigned indices: no negative-index wraparound check per access
     m = mark[un]
     if m > opened or (m == opened and g[un] <= gn):
         return top_cur, top_nxt
