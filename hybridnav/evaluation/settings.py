@@ -13,6 +13,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from omegaconf import OmegaConf
+
 from hybridnav.config import (
     EvalSettings,
     PolicySettings,
@@ -131,22 +133,10 @@ def merge_env_config(composed: dict, stored: dict, overrides: list[str]) -> dict
     for g in ENV_GROUPS:
         if g in groups or g not in stored:
             continue
-        node = copy.deepcopy(stored[g])
+        node = OmegaConf.create(copy.deepcopy(stored[g]))
+        given = OmegaConf.create(composed.get(g, {}))
         for group, key in keys:
             if group == g:
-                _set_dotted(node, key, _get_dotted(composed.get(g, {}), key))
-        out[g] = node
+                OmegaConf.update(node, key, OmegaConf.select(given, key, throw_on_missing=True), merge=False)
+        out[g] = OmegaConf.to_container(node)
     return out
-
-
-def _get_dotted(node: dict, key: str) -> Any:
-    for part in key.split("."):
-        node = node[part]
-    return node
-
-
-def _set_dotted(node: dict, key: str, value: Any) -> None:
-    parts = key.split(".")
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    node[parts[-1]] = value
