@@ -58,12 +58,13 @@ if has ablations; then  # scored after hybrid.pt's MovingAI breakdown was seen: 
   done
 fi
 if has sweeps; then  # success against the densities: one multirun per policy and key (docs/results.md)
-  for sw in "dynamic_density env.dynamic_density=0.005,0.01,0.02,0.03,0.05" "static_density map.static_density=0.1,0.2,0.3"; do
-    read -r name values <<< "$sw"
+  for sw in "dynamic_density env.dynamic_density=0.005,0.01,0.02,0.03,0.05 200" \
+    "static_density map.static_density=0.1,0.2,0.3 100"; do
+    read -r name values n <<< "$sw"
     for p in astar astar_replan fov_replan hybrid_paper hybrid; do
       case $p in hybrid*) pol="policy=ppo checkpoint=models/$p.pt" ;; *) pol="policy=$p" ;; esac
       rm -rf "results/sweeps/$name/$p"
-      $E -m $pol "$values" eval.episodes=200 eval.pool_size=200 hydra.sweep.dir="results/sweeps/$name/$p"
+      $E -m $pol "$values" eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
     done
     python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
       --readme docs/results.md --section "sweep_$name"

@@ -336,6 +336,7 @@ def sweep_chart(results: Sequence[dict[str, Any]], key: str, path: str | Path, t
         ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, linewidth=1.2, label=label)
     ax.set_xlabel(key)
     ax.set_ylabel("success (% of episodes, 95% Wilson CI)")
+    ax.set_ylim(0, 102)
     ax.set_xticks(values, [str(v) for v in values])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, frameon=False)
