@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import typing
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
 
@@ -42,7 +42,10 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
-MAP_KINDS = ("random", "movingai")
+#: ``map.kind``: random cells, a fixed MovingAI file, a structured family (:mod:`hybridnav.maps.families`),
+#: or a mixture of the families (``mix``: each world draws its family).
+MAP_KINDS = ("random", "movingai", "maze", "rooms", "warehouse", "mix")
+MAP_FAMILIES = ("random", "maze", "rooms", "warehouse")
 #: ``env.action_mask``: none (the paper), static (static cells and the map edge), shield (also cells a
 #: visible moving obstacle could be on after the step).
 ACTION_MASKS = ("none", "static", "shield")
@@ -50,13 +53,49 @@ ACTION_MASKS = ("none", "static", "shield")
 
 # ------------------------------------------------------------------------------------------ env groups
 @dataclass(frozen=True)
+class LayoutSettings:
+    """``map.layout``: the structured families' parameters (:class:`hybridnav.maps.families.FamilyParams`);
+    each is a number or an inclusive ``[lo, hi]`` range drawn per world."""
+
+    corridor: Any = 2  #: maze corridor width (MovingAI ``maze-*-*-W``), >= 1
+    room: Any = 8  #: rooms: wall pitch (``room-*-*-K``): room - 1 free cells a side, >= 3
+    door: Any = 1  #: rooms: door width, >= 1
+    extra_doors: Any = 0.5  #: rooms: probability of a door in a wall segment beyond a spanning tree
+    shelf_length: Any = 10  #: warehouse: shelf block length (columns), >= 1
+    shelf_depth: Any = 2  #: warehouse: shelf block depth (rows), >= 1
+    aisle: Any = 1  #: warehouse: aisle width, >= 1
+    margin: Any = 3  #: warehouse: free band around the shelves, >= 0
+
+
+@dataclass(frozen=True)
+class MixSettings:
+    """``map.mix``: the mixture of families of ``map=mix``."""
+
+    #: family -> weight of a world's family (unnormalised, >= 0, at least one > 0)
+    weights: dict[str, float] = field(
+        default_factory=lambda: {"random": 1.0, "maze": 1.0, "rooms": 1.0, "warehouse": 1.0}
+    )
+    #: family -> static density (number or ``[lo, hi]``) for that family, instead of ``map.static_density``
+    densities: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class MapSettings:
     """``map`` group: which static map a world is built on and how worlds are pooled."""
 
-    kind: str = "random"  #: ``random`` (a new random map per world) or ``movingai`` (a fixed file)
-    height: int | None = 50  #: rows H (random maps; null for movingai: read from the file)
+    #: ``random`` (a new random map per world), ``movingai`` (a fixed file), ``maze``, ``rooms``,
+    #: ``warehouse`` (a new structured map per world) or ``mix`` (each world draws its family)
+    kind: str = "random"
+    height: int | None = 50  #: rows H of the canvas (generated maps; null for movingai: read from the file)
     width: int | None = 50  #: columns W
-    static_density: float | None = 0.2  #: fraction of cells blocked on random maps, in [0, 1)
+    #: blocked fraction in [0, 1), a number or a ``[lo, hi]`` range drawn per world: on random maps the
+    #: exact share of blocked cells, on the structured families the clutter added to the layout
+    static_density: Any = 0.2
+    #: ``[lo, hi]`` side of the rectangle a generated map occupies on the canvas (height and width drawn
+    #: separately, its position uniformly; the rest is blocked); null: the whole canvas
+    size: Any = None
+    layout: LayoutSettings = field(default_factory=LayoutSettings)
+    mix: MixSettings = field(default_factory=MixSettings)
     path: str | None = None  #: MovingAI ``.map`` file (``map=movingai``)
     pool_size: int = 1024  #: worlds generated ahead of time, in one batch
     pool_reuse: int = 1  #: episodes per world before the pool is regenerated (1: a new world each)
@@ -578,6 +617,70 @@ def check_device(key: str, device: str) -> torch.device:
     return dev
 
 
+def check_range(
+    key: str, value: Any, low: float, high: float | None = None, integer: bool = False, open_high: bool = False
+) -> tuple[float, float]:
+    """A number or an inclusive ``[lo, hi]`` range with ``low <= lo <= hi`` (``< high`` with ``open_high``,
+    else ``<= high``), as ``(lo, hi)``; integers only with ``integer``."""
+    kind = "an integer" if integer else "a number"
+    must = f"{kind} or a [lo, hi] range of them, within [{low}, {'inf' if high is None else high}"
+    must += ")" if open_high else "]"
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2:
+            fail(key, must, list(value))
+        lo, hi = value
+    else:
+        lo = hi = value
+    for v in (lo, hi):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not float(v).is_integer()):
+            fail(key, must, value)
+        if not math.isfinite(v) or v < low or (high is not None and (v >= high if open_high else v > high)):
+            fail(key, must, value)
+    if lo > hi:
+        fail(key, "a [lo, hi] range with lo <= hi", list(value))
+    return (float(lo), float(hi))
+
+
+def _checked_generated_map(m: MapSettings) -> MapSettings:
+    """The ``map`` node of a generated family (not ``movingai``), checked, ranges as ``(lo, hi)`` tuples."""
+    check_at_least("map.height", m.height, 2)
+    check_at_least("map.width", m.width, 2)
+    density = check_range("map.static_density", m.static_density, 0.0, 1.0, open_high=True)
+    size = None
+    if m.size is not None:
+        size = check_range("map.size", m.size, 4, integer=True)
+        if size[0] > min(m.height, m.width):
+            fail("map.size", f"at most the canvas side min(map.height, map.width) = {min(m.height, m.width)}", m.size)
+    layout = m.layout if isinstance(m.layout, LayoutSettings) else LayoutSettings(**m.layout)
+    checked = {}
+    for f in fields(LayoutSettings):
+        low = {"room": 3, "margin": 0}.get(f.name, 1)
+        value = getattr(layout, f.name)
+        if f.name == "extra_doors":
+            checked[f.name] = check_range("map.layout.extra_doors", value, 0.0, 1.0)
+        else:
+            checked[f.name] = check_range(f"map.layout.{f.name}", value, low, integer=True)
+    mix = m.mix if isinstance(m.mix, MixSettings) else MixSettings(**m.mix)
+    weights = dict(mix.weights)
+    densities = {}
+    if m.kind == "mix":
+        for name, w in weights.items():
+            check_choice("map.mix.weights", name, MAP_FAMILIES)
+            check_number(f"map.mix.weights.{name}", w, low=0.0)
+        if not any(w > 0 for w in weights.values()):
+            fail("map.mix.weights", "at least one weight > 0", weights)
+        for name, d in mix.densities.items():
+            check_choice("map.mix.densities", name, MAP_FAMILIES)
+            densities[name] = check_range(f"map.mix.densities.{name}", d, 0.0, 1.0, open_high=True)
+    return replace(
+        m,
+        static_density=density[0] if density[0] == density[1] else density,
+        size=size,
+        layout=LayoutSettings(**checked),
+        mix=MixSettings(weights=weights, densities=densities),
+    )
+
+
 def world_settings(cfg: Any) -> WorldSettings:
     """The world part of a composed root config (or of a plain dict), validated: a :class:`WorldSettings`
     holding the ``map``, ``env``, ``guidance``, ``reward`` and ``fov`` nodes and the ``seed``, everything
@@ -600,10 +703,8 @@ def world_settings(cfg: Any) -> WorldSettings:
     check_at_least("map.pool_size", m.pool_size, 1)
     check_at_least("map.pool_reuse", m.pool_reuse, 1)
     check_at_least("map.workers", m.workers, 1, allow_none=True)
-    if m.kind == "random":
-        check_at_least("map.height", m.height, 2)
-        check_at_least("map.width", m.width, 2)
-        check_fraction("map.static_density", m.static_density)
+    if m.kind != "movingai":
+        m = _checked_generated_map(m)
     else:
         if m.path in (None, "", "???"):
             raise ValueError("config key 'map.path' must name a MovingAI .map file for map=movingai")

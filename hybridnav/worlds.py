@@ -10,6 +10,7 @@ All draws use the ``torch.Generator`` passed in; nothing touches global RNG stat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -146,6 +147,7 @@ def _generate_worlds_torch(
     fixed_map: np.ndarray | torch.Tensor | None = None,
     device: torch.device | str = "cpu",
     wave_bytes: int = 96 * 2**20,
+    sampler: Callable[[int, torch.Generator], np.ndarray] | None = None,
 ) -> Worlds:
     """:func:`generate_worlds` with ``backend="torch"``: the batched bit-packed BFS planner on ``device``
     (same contract; ``wave_bytes`` bounds the stored BFS waves per chunk of searches)."""
@@ -166,6 +168,8 @@ def _generate_worlds_torch(
         n = todo.numel()
         if fixed_map is not None:
             maps = fixed.expand(n, height, width)
+        elif sampler is not None:
+            maps = torch.from_numpy(np.ascontiguousarray(sampler(n, generator), dtype=np.bool_)).to(device)
         else:
             maps = random_maps_torch(n, height, width, density, generator, device)
         free = ~maps
@@ -356,6 +360,7 @@ def generate_worlds(
     device: torch.device | str = "cpu",
     backend: str = "numba",
     workers: int = 1,
+    sampler: Callable[[int, torch.Generator], np.ndarray] | None = None,
 ) -> Worlds:
     """Generate ``count`` solvable worlds.
 
@@ -377,6 +382,9 @@ def generate_worlds(
             batched bit-packed BFS planner (:mod:`hybridnav.planning.batched`) on ``device``, for
             CUDA. Both give valid worlds of the same distribution; the seeded streams differ.
         workers: threads the numba backend splits the worlds over (the searches release the GIL).
+        sampler: draws the maps instead of the random maps of ``density``: called as
+            ``sampler(n, generator)`` for each round of draws, it returns (n, H, W) bool maps
+            (a :class:`hybridnav.maps.families.MapSampler`: structured families, density ranges).
     """
     if backend == "torch":
         return _generate_worlds_torch(
@@ -388,6 +396,7 @@ def generate_worlds(
             density=density,
             fixed_map=fixed_map,
             device=device,
+            sampler=sampler,
         )
     if backend != "numba":
         raise ValueError(f"generate_worlds: backend must be 'numba' or 'torch', got {backend!r}")
@@ -411,6 +420,8 @@ def generate_worlds(
             n = todo.size
             if fixed_map is not None:
                 maps = np.broadcast_to(fixed.reshape(1, -1), (n, n_cells)).copy()
+            elif sampler is not None:
+                maps = np.ascontiguousarray(sampler(n, generator), dtype=np.bool_).reshape(n, n_cells)
             else:
                 maps = random_maps(n, height, width, density, generator).reshape(n, n_cells)
             if not maps.size or (n and bool(maps.all(1).any())):

@@ -155,8 +155,11 @@ class GridNavEnv(EnvBase):
             free_cells = h * w
         elif self.fixed_map is not None:
             free_cells = int((~self.fixed_map).sum())
-        else:
-            free_cells = h * w - int(round(s.map.static_density * h * w))
+        elif s.map.kind == "random" and s.map.size is None:
+            density = s.map.static_density
+            free_cells = h * w - int(round(max(density if isinstance(density, (list, tuple)) else [density]) * h * w))
+        else:  # structured families: the world generator reports a map too small for the obstacles
+            free_cells = h * w
         need = 2 + 2 * self.num_obstacles
         if free_cells < need:
             where = f"map file {s.map.path}" if self.fixed_map is not None else f"map {h}x{w}"

@@ -53,6 +53,36 @@ def random_maps(
     return out.reshape(count, height, width)
 
 
+@njit(cache=True, nogil=True)
+def _fisher_yates_block_k(u, k, out):
+    """:func:`_fisher_yates_block` with ``k[i]`` blocked cells in row i (the first ``k[i]`` uniforms)."""
+    m, c = out.shape
+    perm = np.empty(c, np.int32)
+    for i in range(m):
+        for j in range(c):
+            perm[j] = j
+        for j in range(k[i]):
+            pick = min(j + int(u[i, j] * (c - j)), c - 1)
+            cell = perm[pick]
+            perm[pick] = perm[j]
+            perm[j] = cell
+            out[i, cell] = True
+
+
+def random_maps_ranged(
+    count: int, height: int, width: int, density: np.ndarray, generator: torch.Generator
+) -> np.ndarray:
+    """:func:`random_maps` with a density per map (``density`` (count,) float): map i has exactly
+    ``num_blocked(H, W, density[i])`` blocked cells."""
+    k = np.array([num_blocked(height, width, float(d)) for d in density], dtype=np.int64)
+    out = np.zeros((count, height * width), dtype=np.bool_)
+    kmax = int(k.max()) if count else 0
+    if kmax:
+        u = torch.rand(count, kmax, generator=generator, dtype=torch.float64, device=generator.device)
+        _fisher_yates_block_k(u.cpu().numpy(), k, out)
+    return out.reshape(count, height, width)
+
+
 def random_maps_torch(
     count: int, height: int, width: int, density: float, generator: torch.Generator, device: torch.device
 ) -> torch.Tensor:
