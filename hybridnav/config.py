@@ -618,7 +618,12 @@ def check_device(key: str, device: str) -> torch.device:
 
 
 def check_range(
-    key: str, value: Any, low: float, high: float | None = None, integer: bool = False, open_high: bool = False
+    key: str,
+    value: Any,
+    low: float,
+    high: float | None = None,
+    integer: bool = False,
+    open_high: bool = False,
 ) -> tuple[float, float]:
     """A number or an inclusive ``[lo, hi]`` range with ``low <= lo <= hi`` (``< high`` with ``open_high``,
     else ``<= high``), as ``(lo, hi)``; integers only with ``integer``."""
@@ -650,7 +655,11 @@ def _checked_generated_map(m: MapSettings) -> MapSettings:
     if m.size is not None:
         size = check_range("map.size", m.size, 4, integer=True)
         if size[0] > min(m.height, m.width):
-            fail("map.size", f"at most the canvas side min(map.height, map.width) = {min(m.height, m.width)}", m.size)
+            fail(
+                "map.size",
+                f"at most the canvas side min(map.height, map.width) = {min(m.height, m.width)}",
+                m.size,
+            )
     layout = m.layout if isinstance(m.layout, LayoutSettings) else LayoutSettings(**m.layout)
     checked = {}
     for f in fields(LayoutSettings):

@@ -13,6 +13,12 @@ of view, in window coordinates centred on the robot (row/col ``S // 2``). Torch 
   and it only ever steps onto a *safe* cell (free, no obstacle on it or next to it); when no safe
   step gets it closer it idles. It needs the guidance index of every window cell, which the
   observation shows only as ahead / reached (the env supplies it, with the progress of its state view).
+* :func:`goal_replan_actions` is the privileged teacher: the same in-window search and safe first step,
+  but towards the window cell with the lowest *static goal distance* (the whole static map's BFS
+  distance to the goal, which the world already stores), not along the fixed guidance. It is never lost
+  away from the path, and a corridor that a visible obstacle blocks is planned around through any
+  other opening in view. It reads the goal distance of the window cells, which the robot's own
+  observation does not show.
 
 Safety: obstacles move at most one cell per step and never enter the robot's cell, so a step onto a
 safe cell, or idling, can never collide with an obstacle the robot sees (and an obstacle it does not
@@ -33,7 +39,10 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 IDLE = 4
 UNREACHABLE = 10_000  # distance of cells a search does not reach
 #: The experts by name: ``policy=<name>`` in eval.py, ``train.imitation=<name>`` in train.py.
-EXPERTS = ("reactive", "fov_replan")
+EXPERTS = ("reactive", "fov_replan", "goal_replan")
+#: Value offset of :func:`goal_replan_actions`: above every goal distance, so cells the goal reaches
+#: have value ``GOAL_VALUE - distance >= 0``.
+GOAL_VALUE = 1 << 20
 
 
 def _shift(x: torch.Tensor, dr: int, dc: int, fill: float | bool) -> torch.Tensor:
@@ -148,12 +157,54 @@ def fov_replan_actions(
     return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))
 
 
+def goal_replan_actions(
+    static: torch.Tensor, moving: torch.Tensor, goal_dist: torch.Tensor, reach: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The privileged local replanner: (N,) long actions.
+
+    :func:`progress_field` with the value ``GOAL_VALUE - goal_dist`` of the goal and of the window's
+    edge cells, over the cells free of static and visible moving obstacles: ``V(c)`` is minus the
+    shortest distance to the goal around the visible obstacles inside the window, then on the static
+    map. The robot takes the safe step with
+    the highest ``V`` when it beats staying, else idles. A step is safe when it is free and no obstacle
+    can be on it after the step: with ``reach`` (the cells each obstacle may occupy next, from its
+    route) exactly those cells are avoided, so the robot may pass an obstacle side by side; without it,
+    every cell next to an obstacle (:func:`safe_cells`).
+
+    Args:
+        static: (N, S, S) bool static obstacles or outside the map, in window coordinates.
+        moving: (N, S, S) bool cells of visible moving obstacles.
+        goal_dist: (N, S, S) long static 4-connected distance of each window cell to the goal (-1 on
+            static cells, outside the map and cut off from the goal).
+        reach: (N, S, S) bool cells a moving obstacle may stand on after this step, or None.
+    """
+    s = static.shape[-1]
+    h = s // 2
+    # Sources: the goal and the window's edge cells (a route to the goal leaves the window there); any
+    # other cell as a source would let V ignore the obstacles between it and the robot.
+    edge = torch.zeros(s, s, dtype=torch.bool, device=static.device)
+    edge[0], edge[-1], edge[:, 0], edge[:, -1] = True, True, True, True
+    source = (goal_dist >= 0) & (edge | (goal_dist == 0))
+    value = torch.where(source, GOAL_VALUE - goal_dist, -1)
+    passable = ~static & ~moving
+    passable[:, h, h] = True
+    field = progress_field(passable, value)
+    cand = _neighbour_values(field)
+    safe = safe_cells(static, moving) if reach is None else ~static & ~reach
+    ok = _neighbour_values(safe)
+    cand[:, :4] = torch.where(ok[:, :4], cand[:, :4], -UNREACHABLE - 1)
+    move_best = cand[:, :4].max(1)
+    improve = (move_best.values > cand[:, IDLE]) & (move_best.values > -UNREACHABLE)
+    return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))
+
+
 def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
     """(N,) long actions of expert ``name`` (one of :data:`EXPERTS`) for a batched env's current state.
 
     ``td`` is the env's latest output (its ``"observation"``); ``env`` is a
-    :class:`hybridnav.env.GridNavEnv` (read for ``moving_value``, ``window_guidance_index()`` and
-    ``state().progress``; duck-typed, so this module stays free of TorchRL).
+    :class:`hybridnav.env.GridNavEnv` (read for ``moving_value``, ``window_guidance_index()``,
+    ``window_goal_distance()`` and ``state().progress``; duck-typed, so this module stays free of
+    TorchRL).
     """
     obs = td.get("observation")
     if name == "reactive":
@@ -162,4 +213,9 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
         view = obs[:, -2]
         moving = view == env.moving_value
         return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.state().progress)
+    if name == "goal_replan":
+        view = obs[:, -2]
+        return goal_replan_actions(
+            view == 1.0, view == env.moving_value, env.window_goal_distance(), env.window_obstacle_reach()
+        )
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

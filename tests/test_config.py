@@ -103,7 +103,7 @@ def test_unknown_group_option_is_rejected_by_hydra():
     with pytest.raises(ConfigCompositionException, match="hexagonal") as info:
         compose_cfg("map=hexagonal")
     assert composition_error_message(info.value) == (
-        "unknown option map=hexagonal (config group 'map' has: movingai, random)"
+        "unknown option map=hexagonal (config group 'map' has: maze, mix, movingai, random, rooms, warehouse)"
     )
 
 

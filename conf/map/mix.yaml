@@ -3,7 +3,7 @@
 kind: mix
 height: 64
 width: 64
-size: [24, 64]
+size: [32, 64]
 static_density: 0.0
 layout:
   corridor: [1, 4]

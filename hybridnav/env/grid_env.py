@@ -157,7 +157,9 @@ class GridNavEnv(EnvBase):
             free_cells = int((~self.fixed_map).sum())
         elif s.map.kind == "random" and s.map.size is None:
             density = s.map.static_density
-            free_cells = h * w - int(round(max(density if isinstance(density, (list, tuple)) else [density]) * h * w))
+            free_cells = h * w - int(
+                round(max(density if isinstance(density, (list, tuple)) else [density]) * h * w)
+            )
         else:  # structured families: the world generator reports a map too small for the obstacles
             free_cells = h * w
         need = 2 + 2 * self.num_obstacles
@@ -574,6 +576,40 @@ class GridNavEnv(EnvBase):
         corner = (self._cell_base(None) + self.pos[:, 0] * self.wp + self.pos[:, 1]).to(torch.int32)
         g = self._grid_flat.index_select(0, (corner.unsqueeze(1) + self._win).view(-1)).view(n, s, s)
         return g.to(torch.int64).clamp_min_(-1)
+
+    def window_goal_distance(self) -> torch.Tensor:
+        """(N, S, S) long static distance to the goal (4-connected moves on the static map) of every cell
+        in each robot's field of view (window coordinates); -1 on static cells, outside the map and on
+        cells cut off from the goal. A new tensor (what the privileged ``goal_replan`` expert reads)."""
+        n, s, h = self.num_envs, self.fov, self.half
+        d = torch.arange(s, device=self.device) - h
+        rows = self.pos[:, 0].view(n, 1, 1) + d.view(1, s, 1)
+        cols = self.pos[:, 1].view(n, 1, 1) + d.view(1, 1, s)
+        inside = (rows >= 0) & (rows < self.height) & (cols >= 0) & (cols < self.width)
+        cell = (
+            self.world_id.view(n, 1, 1) * (self.height * self.width)
+            + rows.clamp(0, self.height - 1) * (self.width)
+            + cols.clamp(0, self.width - 1)
+        )
+        dist = self.pool.worlds.goal_dist.reshape(-1)[cell.view(-1)].view(n, s, s).to(torch.int64)
+        return torch.where(inside, dist, -1)
+
+    def window_obstacle_reach(self) -> torch.Tensor:
+        """(N, S, S) bool cells of each robot's field of view that a moving obstacle may stand on after
+        the next step: its cell and the cells before and after it on its route (it moves on, waits or
+        reverses). A new tensor (what the privileged ``goal_replan`` expert reads)."""
+        n, s, h, k = self.num_envs, self.fov, self.half, self.num_obstacles
+        out = torch.zeros(n, s * s + 1, dtype=torch.bool, device=self.device)
+        if k:
+            idx = self.obstacles.index.unsqueeze(-1) + torch.arange(-1, 2, device=self.device)  # (N, K, 3)
+            idx = torch.minimum(idx.clamp_min(0), (self.route_len - 1).unsqueeze(-1))
+            cells = self._routes_flat[(self.route_base.unsqueeze(-1) + idx).view(-1)].view(n, 3 * k)
+            cells = cells.to(torch.int64)
+            orow = cells // self.width - self.pos[:, :1] + h
+            ocol = cells % self.width - self.pos[:, 1:] + h
+            inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s)
+            out.scatter_(1, torch.where(inside, orow * s + ocol, s * s), True)
+        return out[:, : s * s].view(n, s, s)
 
     def guidance_path(self, env: int) -> np.ndarray:
         """(L + 1, 2) int array of the guidance of env ``env``'s current world, start to goal (the same

@@ -26,7 +26,9 @@ def map_sampler(m: MapSettings) -> MapSampler | None:
     None for ``movingai`` and for plain random maps of one density (the world generator's own sampler)."""
     if m.kind == "movingai":
         return None
-    density = tuple(m.static_density) if isinstance(m.static_density, (list, tuple)) else (m.static_density,) * 2
+    density = (
+        tuple(m.static_density) if isinstance(m.static_density, (list, tuple)) else (m.static_density,) * 2
+    )
     if m.kind == "random" and m.size is None and density[0] == density[1]:
         return None
     layout = m.layout

@@ -42,6 +42,7 @@ from hybridnav.rollout.policies import (
     AStarFollower,
     AStarReplan,
     FovReplanPolicy,
+    GoalReplanPolicy,
     LearnedPolicy,
     Policy,
     RandomPolicy,
@@ -83,7 +84,7 @@ def load_learned_policy(
 
 
 def build_policy(name: str, seed: int, device: str) -> Policy:
-    """A classical policy by name (``astar``, ``astar_replan``, ``random``)."""
+    """A classical policy by name (one of :data:`hybridnav.evaluation.policies.CLASSICAL`)."""
     if name == "astar":
         return AStarFollower()
     if name == "astar_replan":
@@ -92,6 +93,8 @@ def build_policy(name: str, seed: int, device: str) -> Policy:
         return ReactivePolicy()
     if name == "fov_replan":
         return FovReplanPolicy()
+    if name == "goal_replan":
+        return GoalReplanPolicy()
     if name == "random":
         return RandomPolicy(seed, device=device)
     raise ValueError(f"config key 'policy.name': no classical policy named {name!r}")

@@ -347,5 +347,7 @@ class MapSampler:
             raise ValueError(f"unknown map family {name!r} (known: {FAMILIES})")
         if density[1] > 0:
             flat = out.reshape(count, h * w)
-            _clutter(flat, _uniform(generator, count, h * w), _draw_float(_uniform(generator, count), density))
+            _clutter(
+                flat, _uniform(generator, count, h * w), _draw_float(_uniform(generator, count), density)
+            )
         return out

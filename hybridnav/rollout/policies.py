@@ -28,7 +28,7 @@ from hybridnav.experts import expert_actions
 from hybridnav.maps.cells import cell_to_rc
 from hybridnav.planning.astar import astar
 
-CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "random")
+CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "goal_replan", "random")
 #: the learned policies: one per learner family of :data:`~hybridnav.config.ALGORITHMS` (``ppo``
 #: runs ``ppo`` and ``ppo_paper`` checkpoints, ``dqn`` runs ``dqn`` ones)
 LEARNED = tuple(dict.fromkeys(spec.family for spec in ALGORITHMS.values()))
@@ -157,6 +157,18 @@ class FovReplanPolicy(Policy):
     only onto cells no visible obstacle can enter this step. One tensor program for all N envs."""
 
     name = "fov_replan"
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        return expert_actions(self.name, env, td)
+
+
+class GoalReplanPolicy(Policy):
+    """The privileged local replanner of :func:`hybridnav.experts.goal_replan_actions`: plans inside the
+    field of view around the visible moving obstacles towards the window cell closest to the goal on the
+    static map (it reads the static goal distance of the window cells, which the observation does not
+    show), stepping only onto cells no visible obstacle can enter this step."""
+
+    name = "goal_replan"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         return expert_actions(self.name, env, td)
