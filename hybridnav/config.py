@@ -419,6 +419,9 @@ class TrainConfig(_WorldNodes):
     train: TrainSettings = field(default_factory=TrainSettings)
     imitation: ImitationSettings = field(default_factory=ImitationSettings)
     seed: int = 0
+    #: the preset this run was composed from (``+experiment=<name>``, ``conf/experiment/``); each preset
+    #: sets it, so a checkpoint's stored config names its recipe
+    experiment: str | None = None
 
 
 @dataclass

@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
-# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps (default: all). Each eval.json also
+# Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical
+# layouts (default: all). Each eval.json also
 # records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts}")
 sections=(${sections[@]})
+# Learned models are scored on the worlds named here, whatever map and traffic they were trained on.
+R="map=random env.dynamic_density=0.01"
 has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
 
 if has dynamic50; then  # the 500 never-seen 50x50 dynamic worlds (eval.seed=12345)
@@ -15,8 +18,8 @@ if has dynamic50; then  # the 500 never-seen 50x50 dynamic worlds (eval.seed=123
     $E policy=$p hydra.run.dir=results/dynamic50/$p
   done
   for m in hybrid_paper hybrid hybrid_shielded; do
-    $E policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic50/$m
-    $E policy=ppo checkpoint=models/$m.pt eval.actions=sample hydra.run.dir=results/dynamic50/${m}_sampled
+    $E $R policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic50/$m
+    $E $R policy=ppo checkpoint=models/$m.pt eval.actions=sample hydra.run.dir=results/dynamic50/${m}_sampled
   done
 fi
 if has static50; then  # Table I row 1: static worlds
@@ -28,7 +31,7 @@ if has noguid50; then  # Table I row 2: dynamic worlds, no guidance
 fi
 if has dynamic100; then  # 100x100 random maps (1 % moving obstacles = 100), never trained on
   M="map.height=100 map.width=100 eval.episodes=200 eval.pool_size=200"
-  $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/dynamic100/hybrid
+  $E $R $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/dynamic100/hybrid
   $E $M policy=astar_replan hydra.run.dir=results/dynamic100/astar_replan
   $E $M policy=astar hydra.run.dir=results/dynamic100/astar
 fi
@@ -36,7 +39,7 @@ if has movingai; then  # the eight real MovingAI maps, never trained on
   for f in data/movingai/*.map; do
     n=$(basename "$f" .map)
     M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
-    $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/movingai/$n/hybrid
+    $E $M env.dynamic_density=0.01 policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/movingai/$n/hybrid
     $E $M policy=ppo checkpoint=models/hybrid_shielded.pt hydra.run.dir=results/movingai/$n/hybrid_shielded
     $E $M policy=astar_replan hydra.run.dir=results/movingai/$n/astar_replan
   done
@@ -44,7 +47,7 @@ fi
 if has speed; then  # decision time per step vs map size (G2RL's argument)
   for s in 50 100 200; do
     M="map.height=$s map.width=$s eval.episodes=32 eval.pool_size=32 eval.num_envs=32"
-    $E $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/speed/${s}x${s}/hybrid
+    $E $R $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/speed/${s}x${s}/hybrid
     $E $M policy=astar_replan hydra.run.dir=results/speed/${s}x${s}/astar_replan
   done
 fi
@@ -68,5 +71,26 @@ if has sweeps; then  # success against the densities: one multirun per policy an
     done
     python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
       --readme docs/results.md --section "sweep_$name"
+  done
+fi
+if has layouts_classical; then  # the map families (test seed) and the MovingAI maps: the local replanners
+  for fam in maze rooms warehouse; do
+    M="map=$fam eval.episodes=200 eval.pool_size=200"
+    for p in astar_replan fov_replan goal_replan; do
+      $E $M policy=$p hydra.run.dir=results/layouts/$fam/$p
+    done
+  done
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
+    for p in fov_replan goal_replan; do
+      $E $M policy=$p hydra.run.dir=results/layouts/movingai/$n/$p
+    done
+  done
+fi
+if has layouts; then  # hybrid.pt on the map families and the MovingAI maps (1 % moving obstacles, as above)
+  for fam in maze rooms warehouse; do
+    $E map=$fam env.dynamic_density=0.01 eval.episodes=200 eval.pool_size=200 policy=ppo \
+      checkpoint=models/hybrid.pt hydra.run.dir=results/layouts/$fam/hybrid
   done
 fi

@@ -142,9 +142,7 @@ def test_families_are_seeded():
 @pytest.mark.parametrize("kind", ["maze", "rooms", "warehouse", "mix"])
 def test_every_family_world_is_solvable_and_its_routes_follow_the_map(kind):
     settings = world_settings(hybridnav.compose([f"map={kind}", "map.height=40", "map.width=40"]))
-    worlds = generate_worlds(
-        24, 8, _gen(), height=40, width=40, sampler=map_sampler(settings.map), workers=2
-    )
+    worlds = generate_worlds(24, 8, _gen(), height=40, width=40, sampler=map_sampler(settings.map), workers=2)
     for i in range(len(worlds)):
         grid = worlds.blocked[i].numpy()
         start = divmod(int(worlds.start[i]), 40)

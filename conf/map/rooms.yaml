@@ -1,10 +1,5 @@
-# A new grid of rooms per world (MovingAI room-*-*-K): walls every `map.layout.room` cells, doors
-# `map.layout.door` wide (a spanning tree of doors, plus `extra_doors` of the other walls).
+# A new grid of rooms per world (MovingAI room-*-*-K): walls every `map.layout.room` cells with
+# `map.layout.door`-wide doors (a spanning tree of doors, plus `map.layout.extra_doors` of the other wall
+# segments). Every other value is the schema's default: hybridnav/config.py::MapSettings and LayoutSettings.
 kind: rooms
-height: 50
-width: 50
 static_density: 0.0
-layout:
-  room: 8
-  door: 1
-  extra_doors: 0.5

@@ -1,11 +1,5 @@
-# A new warehouse per world (MovingAI warehouse-*): rows of shelf blocks separated by aisles, inside a
-# free margin.
+# A new warehouse per world (MovingAI warehouse-*): rows of `map.layout.shelf_length` x `shelf_depth` shelf
+# blocks separated by `aisle`-wide aisles inside a free `margin`. Every other value is the schema's
+# default: hybridnav/config.py::MapSettings and LayoutSettings.
 kind: warehouse
-height: 50
-width: 50
 static_density: 0.0
-layout:
-  shelf_length: 10
-  shelf_depth: 2
-  aisle: 1
-  margin: 3
