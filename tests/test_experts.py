@@ -11,8 +11,14 @@ from tensordict import TensorDict
 
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, RIGHT, UP
-from hybridnav.evaluation import FovReplanPolicy, ReactivePolicy, run_episodes
-from hybridnav.experts import UNREACHABLE, fov_replan_actions, progress_field, reactive_actions
+from hybridnav.evaluation import FovReplanPolicy, GoalReplanPolicy, ReactivePolicy, run_episodes
+from hybridnav.experts import (
+    UNREACHABLE,
+    fov_replan_actions,
+    goal_replan_actions,
+    progress_field,
+    reactive_actions,
+)
 
 from conftest import compose_cfg
 
@@ -115,14 +121,81 @@ def test_fov_replan_never_steps_next_to_a_visible_obstacle():
     assert int(fov_replan_actions(free, moving, window_index(cells), torch.tensor([0]))) in (DOWN, IDLE)
 
 
-@pytest.mark.parametrize("policy_cls", [ReactivePolicy, FovReplanPolicy])
+def _corridor_goal_dist(rows: range) -> torch.Tensor:
+    """A horizontal corridor over window ``rows``, the goal far to the right: goal distances fall by one
+    per column to the right (-1 on the walls)."""
+    gd = torch.full((1, S, S), -1, dtype=torch.int64)
+    for r in rows:
+        gd[0, r] = 100 - torch.arange(S) + (r - rows.start)
+    return gd
+
+
+def test_goal_replan_descends_the_static_goal_distance():
+    gd = _corridor_goal_dist(range(H, H + 2))
+    none = torch.zeros(1, S, S, dtype=torch.bool)
+    assert int(goal_replan_actions(gd < 0, none, gd, none)) == RIGHT
+
+
+def test_goal_replan_passes_obstacles_side_by_side_when_their_routes_allow_it():
+    # a two-wide corridor, the robot in its lower lane; a train of obstacles in the upper lane, above
+    # and ahead of it, whose routes stay in that lane
+    gd = _corridor_goal_dist(range(H - 1, H + 1))
+    static = gd < 0
+    moving = torch.zeros(1, S, S, dtype=torch.bool)
+    moving[0, H - 1, H : H + 3] = True
+    reach = torch.zeros_like(moving)
+    reach[0, H - 1, H - 1 : H + 4] = True
+    # the rule that avoids every cell next to an obstacle waits; the route-aware one passes
+    assert int(goal_replan_actions(static, moving, gd, None)) == IDLE
+    assert int(goal_replan_actions(static, moving, gd, reach)) == RIGHT
+    # it never steps onto a cell an obstacle may reach
+    reach[0, H, H + 1] = True
+    assert int(goal_replan_actions(static, moving, gd, reach)) == IDLE
+
+
+def test_goal_replan_plans_round_an_obstacle_blocking_its_lane():
+    gd = _corridor_goal_dist(range(H, H + 2))
+    moving = torch.zeros(1, S, S, dtype=torch.bool)
+    moving[0, H, H + 2 : H + 5] = True  # a train ahead in the robot's lane: change lanes now
+    assert int(goal_replan_actions(gd < 0, moving, gd, moving.clone())) == DOWN
+
+
+def test_the_window_goal_distance_and_obstacle_reach_match_the_world():
+    env = make_env(compose_cfg("map=maze", "map.pool_size=8", "map.prefetch=false", "seed=2"), num_envs=4)
+    td = env.reset()
+    gd = env.window_goal_distance()
+    w = env.pool.worlds
+    for i in range(4):
+        r, c = (int(x) for x in env.pos[i])
+        world = w.goal_dist[int(env.world_id[i])]
+        for dr in (-2, 0, 3):
+            for dc in (-1, 0, 2):
+                rr, cc = r + dr, c + dc
+                inside = 0 <= rr < env.height and 0 <= cc < env.width
+                assert int(gd[i, H + dr, H + dc]) == (int(world[rr, cc]) if inside else -1)
+    reach = env.window_obstacle_reach()
+    for _ in range(5):  # every obstacle ends the step on a cell the reach marked (when in view)
+        before = reach
+        td.set("action", torch.full((4,), IDLE))
+        _, td = env.step_and_maybe_reset(td)
+        cells = env.obstacles.cell
+        for i in range(4):
+            r, c = (int(x) for x in env.pos[i])
+            for cell in cells[i].tolist():
+                orow, ocol = cell // env.width - r + H, cell % env.width - c + H
+                if 0 <= orow < S and 0 <= ocol < S and not bool(td["done"][i]):
+                    assert bool(before[i, orow, ocol])
+        reach = env.window_obstacle_reach()
+
+
+@pytest.mark.parametrize("policy_cls", [ReactivePolicy, FovReplanPolicy, GoalReplanPolicy])
 def test_experts_never_collide_on_generated_worlds(policy_cls):
     cfg = compose_cfg("map.pool_size=48", "map.prefetch=false", "env.dynamic_density=0.03", "seed=5")
     env = make_env(cfg, num_envs=16)
     result = run_episodes(env, policy_cls(), 48, seed=5)
     assert len(result.records) == 48
     assert not any(r.collision for r in result.records)
-    if policy_cls is FovReplanPolicy:  # the replanner also gets through
+    if policy_cls is not ReactivePolicy:  # the replanners also get through
         assert sum(r.success for r in result.records) >= 44
 
 

@@ -125,9 +125,8 @@ def _cell(key: str, result: dict[str, Any]) -> str:
 def _setting(result: dict[str, Any]) -> str:
     cfg = result.get("config", {})
     m, e = cfg.get("map", {}), cfg.get("env", {})
-    where = (
-        Path(m["path"]).stem if m.get("kind") == "movingai" else f"random {m.get('height')}x{m.get('width')}"
-    )
+    kind = m.get("kind", "random")
+    where = Path(m["path"]).stem if kind == "movingai" else f"{kind} {m.get('height')}x{m.get('width')}"
     return f"{where}, {e.get('name', '?')}"
 
 
