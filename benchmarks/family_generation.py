@@ -18,7 +18,7 @@ import torch
 
 from hybridnav.compose import compose
 from hybridnav.config import world_settings
-from hybridnav.env.pool import map_sampler
+from hybridnav.maps.families import map_sampler
 from hybridnav.worlds import generate_worlds
 
 FAMILIES = ("random", "maze", "rooms", "warehouse", "mix")

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import pytest
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 
 from hybridnav.cli import composition_error_message
 from hybridnav.config import obs_shape, world_settings
 from hybridnav.env import make_env
+from hybridnav.training.config import run_settings
 
 from conftest import CONF, compose_cfg
 
@@ -148,7 +150,7 @@ def test_every_default_is_written_once():
     root = defaults(TrainConfig) | defaults(EvalConfig)
     for path in sorted(CONF.rglob("*.yaml")):
         group = path.relative_to(CONF).parts[0] if path.parent != CONF else None
-        if group == "hydra":
+        if group in ("hydra", "experiment"):  # presets: see test_experiment_presets_name_their_recipe
             continue
         node = OmegaConf.to_container(OmegaConf.load(path)) or {}
         node.pop("defaults", None)
@@ -165,3 +167,17 @@ def test_every_default_is_written_once():
         for key, value in node.items():
             assert key in schema, (path, key)
             assert value != schema[key], f"{path}: {key}: {value!r} is the schema's default"
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
+def test_experiment_presets_name_their_recipe(name):
+    """``+experiment=<name>`` composes a valid config that records its preset's name and changes at
+    least one key of the defaults (what a checkpoint's stored config then shows)."""
+    cfg = compose_cfg(f"+experiment={name}")
+    assert cfg.experiment == name
+    run_settings(cfg)  # the whole config validates
+    plain = OmegaConf.to_container(compose_cfg(), resolve=True)
+    preset = OmegaConf.to_container(cfg, resolve=True)
+    preset.pop("experiment")
+    plain.pop("experiment")
+    assert preset != plain

@@ -8,8 +8,7 @@ import torch
 
 import hybridnav
 from hybridnav.config import world_settings
-from hybridnav.env.pool import map_sampler
-from hybridnav.maps.families import FamilyParams, MapSampler
+from hybridnav.maps.families import FamilyParams, MapSampler, map_sampler
 from hybridnav.planning.astar import astar
 from hybridnav.worlds import generate_worlds
 

@@ -1,4 +1,4 @@
-# Domain randomisation: every world draws its family (`mix.weights`), its size on the canvas, its
+# Domain randomisation: every world draws its family (`mix.weights`, equal by default), its size on the canvas, its
 # static density (per family in `mix.densities`) and its layout parameters from ranges.
 kind: mix
 height: 64
@@ -15,5 +15,4 @@ layout:
   aisle: [1, 3]
   margin: [1, 6]
 mix:
-  weights: {random: 1.0, maze: 1.0, rooms: 1.0, warehouse: 1.0}
   densities: {random: [0.05, 0.3], maze: [0.0, 0.02], rooms: [0.0, 0.05], warehouse: [0.0, 0.05]}

@@ -15,35 +15,10 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import numpy as np
 import torch
 
-from hybridnav.config import MapSettings, WorldSettings
+from hybridnav.config import WorldSettings
 from hybridnav.env.encoding import PoolEncoding, cat_encodings
-from hybridnav.maps.families import FamilyParams, MapSampler
+from hybridnav.maps.families import map_sampler
 from hybridnav.worlds import Worlds, generate_worlds
-
-
-def map_sampler(m: MapSettings) -> MapSampler | None:
-    """The map sampler of a generated ``map`` node (checked by :func:`hybridnav.config.world_settings`), or
-    None for ``movingai`` and for plain random maps of one density (the world generator's own sampler)."""
-    if m.kind == "movingai":
-        return None
-    density = (
-        tuple(m.static_density) if isinstance(m.static_density, (list, tuple)) else (m.static_density,) * 2
-    )
-    if m.kind == "random" and m.size is None and density[0] == density[1]:
-        return None
-    layout = m.layout
-    params = FamilyParams(**{k: tuple(getattr(layout, k)) for k in FamilyParams.__dataclass_fields__})
-    mix = m.kind == "mix"
-    return MapSampler(
-        family=m.kind,
-        height=m.height,
-        width=m.width,
-        density=(float(density[0]), float(density[1])),
-        params=params,
-        size=tuple(m.size) if m.size is not None else None,
-        weights=dict(m.mix.weights) if mix else None,
-        densities={k: tuple(v) for k, v in m.mix.densities.items()} if mix else None,
-    )
 
 
 class WorldPool:

@@ -22,7 +22,8 @@ The layouts follow the MovingAI benchmark families (``maze-*-*-W``, ``room-*-*-K
 layout, so corridors can also be narrowed or cut; worlds are then placed in the goal's connected
 component by :func:`hybridnav.worlds.generate_worlds`, so every start/goal pair stays connected.
 
-Nothing here imports TorchRL; :class:`MapSampler` is what the world generator calls.
+Nothing here imports TorchRL; :class:`MapSampler` is what the world generator calls, and
+:func:`map_sampler` builds it from a checked ``map`` config node.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import numpy as np
 import torch
 from numba import njit
 
+from hybridnav.config import MapSettings
 from hybridnav.maps.random import random_maps, random_maps_ranged
 
 FAMILIES = ("random", "maze", "rooms", "warehouse")
@@ -351,3 +353,28 @@ class MapSampler:
                 flat, _uniform(generator, count, h * w), _draw_float(_uniform(generator, count), density)
             )
         return out
+
+
+def map_sampler(m: MapSettings) -> MapSampler | None:
+    """The map sampler of a generated ``map`` node (checked by :func:`hybridnav.config.world_settings`), or
+    None for ``movingai`` and for plain random maps of one density (the world generator's own sampler)."""
+    if m.kind == "movingai":
+        return None
+    density = (
+        tuple(m.static_density) if isinstance(m.static_density, (list, tuple)) else (m.static_density,) * 2
+    )
+    if m.kind == "random" and m.size is None and density[0] == density[1]:
+        return None
+    layout = m.layout
+    params = FamilyParams(**{k: tuple(getattr(layout, k)) for k in FamilyParams.__dataclass_fields__})
+    mix = m.kind == "mix"
+    return MapSampler(
+        family=m.kind,
+        height=m.height,
+        width=m.width,
+        density=(float(density[0]), float(density[1])),
+        params=params,
+        size=tuple(m.size) if m.size is not None else None,
+        weights=dict(m.mix.weights) if mix else None,
+        densities={k: tuple(v) for k, v in m.mix.densities.items()} if mix else None,
+    )

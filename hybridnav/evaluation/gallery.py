@@ -1,6 +1,6 @@
 """A gallery of the map families: a grid of seeded example maps, one row per family, as a PNG.
 
-``python -m hybridnav.rendering.gallery docs/figures/map_families.png`` draws the maps that the
+``python -m hybridnav.evaluation.gallery docs/figures/map_families.png`` draws the maps that the
 ``map=<family>`` options generate (their default settings, seed 0), and a row of ``map=mix``.
 """
 
@@ -17,9 +17,8 @@ import torch  # noqa: E402
 
 from hybridnav.compose import compose  # noqa: E402
 from hybridnav.config import world_settings  # noqa: E402
-from hybridnav.env.pool import map_sampler  # noqa: E402
 from hybridnav.files import write_atomic  # noqa: E402
-from hybridnav.maps.families import MapSampler  # noqa: E402
+from hybridnav.maps.families import MapSampler, map_sampler  # noqa: E402
 
 FAMILIES = ("random", "maze", "rooms", "warehouse", "mix")
 
