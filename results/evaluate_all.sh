@@ -88,9 +88,15 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
     done
   done
 fi
-if has layouts; then  # hybrid.pt on the map families and the MovingAI maps (1 % moving obstacles, as above)
-  for fam in maze rooms warehouse; do
-    $E map=$fam env.dynamic_density=0.01 eval.episodes=200 eval.pool_size=200 policy=ppo \
-      checkpoint=models/hybrid.pt hydra.run.dir=results/layouts/$fam/hybrid
+if has layouts; then  # hybrid_layouts.pt (trained on map=mix) on the map families, the MovingAI maps, 50x50
+  L="policy=ppo checkpoint=models/hybrid_layouts.pt env.dynamic_density=0.01"
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+      hydra.run.dir=results/layouts/movingai/$n/hybrid_layouts
   done
+  for fam in maze rooms warehouse; do
+    $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_layouts
+  done
+  $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_layouts
 fi
