@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import hybridnav
@@ -106,3 +107,17 @@ def test_eval_takes_a_shipped_model_by_name(tmp_path):
 )
 def test_a_checkpoint_value_without_folder_or_suffix_is_a_name(value, is_name):
     assert is_pretrained_name(value) is is_name
+
+
+def test_the_layouts_model_names_its_preset_and_was_trained_as_it_says():
+    stored = torch.load(MODELS / "hybrid_layouts.pt", weights_only=True)["config"]
+    assert stored["experiment"] == "hybrid_layouts" and stored["map"]["kind"] == "mix"
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        preset = OmegaConf.to_container(
+            compose("config", overrides=["+experiment=hybrid_layouts"]), resolve=True
+        )
+    for group in ("map", "env", "guidance", "reward", "fov", "model", "algo", "imitation"):
+        assert stored[group] == preset[group], group
+    for key in ("imitation", "total_frames", "frames_per_batch", "num_envs"):
+        assert stored["train"][key] == preset["train"][key], key
+    assert stored["seed"] == preset["seed"]
