@@ -66,9 +66,59 @@ def _draw_float(u: np.ndarray, rng: Range) -> np.ndarray:
 
 # -------------------------------------------------------------------------------------------- kernels
 @njit(cache=True, nogil=True)
+def _spanning_tree(ny, nx, u, opened):
+    """A random spanning tree of the ny x nx lattice (randomised depth-first search driven by the
+    uniforms ``u``), written as ``opened[2 * cell]`` (the wall below the cell) and ``opened[2 * cell + 1]``
+    (the wall right of it). Returns the number of uniforms used."""
+    n = ny * nx
+    visited = np.zeros(n, np.bool_)
+    stack = np.empty(n, np.int64)
+    nb = np.empty(4, np.int64)
+    first = min(int(u[0] * n), n - 1)
+    t = 1
+    visited[first] = True
+    stack[0] = first
+    top = 1
+    while top > 0:
+        cur = stack[top - 1]
+        a, b = cur // nx, cur % nx
+        m = 0
+        if a > 0 and not visited[cur - nx]:
+            nb[m] = cur - nx
+            m += 1
+        if a < ny - 1 and not visited[cur + nx]:
+            nb[m] = cur + nx
+            m += 1
+        if b > 0 and not visited[cur - 1]:
+            nb[m] = cur - 1
+            m += 1
+        if b < nx - 1 and not visited[cur + 1]:
+            nb[m] = cur + 1
+            m += 1
+        if m == 0:
+            top -= 1
+            continue
+        nxt = nb[min(int(u[t] * m), m - 1)]
+        t += 1
+        if nxt == cur + nx:
+            opened[2 * cur] = True
+        elif nxt == cur - nx:
+            opened[2 * nxt] = True
+        elif nxt == cur + 1:
+            opened[2 * cur + 1] = True
+        else:
+            opened[2 * nxt + 1] = True
+        visited[nxt] = True
+        stack[top] = nxt
+        top += 1
+    return t
+
+
+@njit(cache=True, nogil=True)
 def _carve_maze(out, oy, ox, hh, ww, corridor, u):
     """Carve a perfect maze into ``out[i]`` (H, W), all blocked on entry, inside the rectangle at
-    (oy, ox) of size hh x ww: cells of side corridor[i] on a lattice of pitch corridor[i] + 1."""
+    (oy, ox) of size hh x ww: cells of side corridor[i] on a lattice of pitch corridor[i] + 1, the walls
+    of a random spanning tree of the cells opened."""
     for i in range(out.shape[0]):
         c = corridor[i]
         p = c + 1
@@ -82,49 +132,17 @@ def _carve_maze(out, oy, ox, hh, ww, corridor, u):
                 for r in range(c):
                     for q in range(c):
                         out[i, y0 + a * p + r, x0 + b * p + q] = False
-        visited = np.zeros(ny * nx, np.bool_)
-        stack = np.empty(ny * nx, np.int64)
-        nb = np.empty(4, np.int64)
-        t = 0
-        first = min(int(u[i, t] * ny * nx), ny * nx - 1)
-        t += 1
-        visited[first] = True
-        stack[0] = first
-        top = 1
-        while top > 0:
-            cur = stack[top - 1]
-            a, b = cur // nx, cur % nx
-            k = 0
-            if a > 0 and not visited[cur - nx]:
-                nb[k] = cur - nx
-                k += 1
-            if a < ny - 1 and not visited[cur + nx]:
-                nb[k] = cur + nx
-                k += 1
-            if b > 0 and not visited[cur - 1]:
-                nb[k] = cur - 1
-                k += 1
-            if b < nx - 1 and not visited[cur + 1]:
-                nb[k] = cur + 1
-                k += 1
-            if k == 0:
-                top -= 1
-                continue
-            nxt = nb[min(int(u[i, t] * k), k - 1)]
-            t += 1
-            na, nbb = nxt // nx, nxt % nx
-            # open the wall between cur and nxt
-            if na != a:  # vertical neighbour: the wall row between them, the cell's columns
-                wr = y0 + max(a, na) * p - 1
-                for q in range(c):
-                    out[i, wr, x0 + b * p + q] = False
-            else:
-                wc = x0 + max(b, nbb) * p - 1
-                for r in range(c):
-                    out[i, y0 + a * p + r, wc] = False
-            visited[nxt] = True
-            stack[top] = nxt
-            top += 1
+        opened = np.zeros(2 * ny * nx, np.bool_)
+        _spanning_tree(ny, nx, u[i], opened)
+        for a in range(ny):
+            for b in range(nx):
+                cur = a * nx + b
+                if opened[2 * cur]:  # the wall row below the cell, across its columns
+                    for q in range(c):
+                        out[i, y0 + (a + 1) * p - 1, x0 + b * p + q] = False
+                if opened[2 * cur + 1]:  # the wall column right of the cell, across its rows
+                    for r in range(c):
+                        out[i, y0 + a * p + r, x0 + (b + 1) * p - 1] = False
 
 
 @njit(cache=True, nogil=True)
@@ -139,50 +157,8 @@ def _carve_rooms(out, oy, ox, hh, ww, room, door, extra, u):
         for r in range(hh[i]):
             for q in range(ww[i]):
                 out[i, y0 + r, x0 + q] = (r % k == 0) or (q % k == 0)
-        t = 0
-        # spanning tree of the rooms (randomised DFS), as a set of opened segments
-        n = ny * nx
-        opened = np.zeros(2 * n, np.bool_)  # 2*cell: wall below the room, 2*cell+1: wall right of it
-        visited = np.zeros(n, np.bool_)
-        stack = np.empty(n, np.int64)
-        nb = np.empty(4, np.int64)
-        first = min(int(u[i, t] * n), n - 1)
-        t += 1
-        visited[first] = True
-        stack[0] = first
-        top = 1
-        while top > 0:
-            cur = stack[top - 1]
-            a, b = cur // nx, cur % nx
-            m = 0
-            if a > 0 and not visited[cur - nx]:
-                nb[m] = cur - nx
-                m += 1
-            if a < ny - 1 and not visited[cur + nx]:
-                nb[m] = cur + nx
-                m += 1
-            if b > 0 and not visited[cur - 1]:
-                nb[m] = cur - 1
-                m += 1
-            if b < nx - 1 and not visited[cur + 1]:
-                nb[m] = cur + 1
-                m += 1
-            if m == 0:
-                top -= 1
-                continue
-            nxt = nb[min(int(u[i, t] * m), m - 1)]
-            t += 1
-            if nxt == cur + nx:
-                opened[2 * cur] = True
-            elif nxt == cur - nx:
-                opened[2 * nxt] = True
-            elif nxt == cur + 1:
-                opened[2 * cur + 1] = True
-            else:
-                opened[2 * nxt + 1] = True
-            visited[nxt] = True
-            stack[top] = nxt
-            top += 1
+        opened = np.zeros(2 * ny * nx, np.bool_)  # 2*cell: wall below the room, 2*cell+1: wall right of it
+        t = _spanning_tree(ny, nx, u[i], opened)
         # doors: tree segments always, others with probability extra[i]; position uniform in the segment
         d = door[i]
         for a in range(ny):
