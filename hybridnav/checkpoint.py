@@ -28,7 +28,7 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from hybridnav.config import ALGORITHMS, EnvSettings, FovSettings, GuidanceSettings, PPOSettings, flatten
+from hybridnav.config import ALGORITHMS, EnvSettings, GuidanceSettings, PPOSettings, flatten
 from hybridnav.files import write_atomic
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, uses_action_mask
 from hybridnav.resources import pretrained_path
@@ -39,8 +39,8 @@ FORMAT_VERSION = 1
 IMPLICIT_DEFAULTS = {
     "env.action_mask": EnvSettings.action_mask,
     "guidance.replan": GuidanceSettings.replan,
-    "fov.moving_value": FovSettings.moving_value,
-    "algo.anneal_lr": PPOSettings.anneal_lr,
+    "fov.moving_value": -1.0,
+    "algo.anneal_lr": False,
     "algo.ortho_init": PPOSettings.ortho_init,
 }
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")

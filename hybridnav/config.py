@@ -153,9 +153,9 @@ class FovSettings:
     size: int = 15  #: H_l = W_l, odd and >= 3
     stack: int = 3  #: N_t, frames of history stacked in the observation
     #: view-channel value of a moving obstacle (0 free and 1 static are fixed). The paper does not fix the
-    #: values; -1 keeps moving obstacles apart from walls, 2 makes them "more blocked than a wall", so that
-    #: what a network learns about walls (a positive input ahead: do not step there) carries over
-    moving_value: float = -1.0
+    #: values; 2 makes them "more blocked than a wall", so that what a network learns about walls (a
+    #: positive input ahead: do not step there) carries over; -1 keeps them apart from walls instead
+    moving_value: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,7 @@ class PPOSettings:
     normalize_advantage: bool = True  #: standardise advantages per minibatch
     max_grad_norm: float | None = 0.5  #: gradient clipping (None: off)
     reward_scale: float = 0.01  #: rewards are multiplied by this for the loss only (logs stay raw)
-    anneal_lr: bool = False  #: learning rate falls linearly from ``lr`` to 0 over the frame budget
+    anneal_lr: bool = True  #: learning rate falls linearly from ``lr`` to 0 over the frame budget
     ortho_init: bool = False  #: orthogonal init (gain sqrt 2; output layers 0.01 actor, 1 critic)
 
 

@@ -185,7 +185,7 @@ def _copy(checkpoint: Path, tmp: Path) -> Path:
         (_copy, ("policy=dqn",), ValueError, r"model\.pt holds a 'ppo' model but policy=dqn"),
         (_copy, ("policy=ppo", "fov.size=7"), ValueError, r"model\.pt expects observations.*fov\.size=7"),
         (_copy, ("policy=astar",), ValueError, r"'checkpoint' is set"),
-        (_copy, ("policy=ppo", "fov.moving_value=2.0"), ValueError, r"'fov\.moving_value' is 2\.0.*=-1\.0"),
+        (_copy, ("policy=ppo", "fov.moving_value=-1.0"), ValueError, r"'fov\.moving_value' is -1\.0.*=2\.0"),
         (_copy, ("policy=ppo", "guidance.replan=true"), ValueError, r"'guidance\.replan' is True.*=False"),
     ],
     ids=[

@@ -380,6 +380,9 @@ def test_resume_reads_missing_keys_as_their_implicit_defaults():
         del old["algo"][key]
     del old["imitation"]
     payload = {"config": old, "obs_shape": [6, 15, 15]}
-    check_resume(payload, cfg(), [6, 15, 15], Path("old.pt"))
+    before = ("fov.moving_value=-1.0", "algo.anneal_lr=false")  # what those checkpoints were trained with
+    check_resume(payload, cfg(*before), [6, 15, 15], Path("old.pt"))
     with pytest.raises(ValueError, match=r"fov\.moving_value=-1\.0 \(now 2\.0\)"):
-        check_resume(payload, cfg("fov.moving_value=2.0"), [6, 15, 15], Path("old.pt"))
+        check_resume(payload, cfg(before[1]), [6, 15, 15], Path("old.pt"))
+    with pytest.raises(ValueError, match=r"algo\.anneal_lr=False \(now True\)"):
+        check_resume(payload, cfg(before[0]), [6, 15, 15], Path("old.pt"))

@@ -66,7 +66,8 @@ class GridNavEnv(EnvBase):
     **Observation** ``"observation"``: float32 (N, 2 * N_t, S, S), S = ``fov.size``, N_t =
     ``fov.stack``; the last N_t frames, oldest first, each two channels centred on the robot:
 
-    * channel 2t, the field of view: 0 free, 1 static obstacle or outside the map, -1 moving obstacle;
+    * channel 2t, the field of view: 0 free, 1 static obstacle or outside the map, ``fov.moving_value``
+      (2 by default) moving obstacle;
     * channel 2t + 1, the guidance P_l: 1 a guidance cell not reached yet, 0.5 one already reached,
       2 the goal, 0 elsewhere. With ``guidance.observe = false`` only the goal (2) is shown.
       With ``guidance.replan = true`` the guidance is re-anchored at the robot every frame: 1 marks the
