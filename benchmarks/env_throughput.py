@@ -95,11 +95,10 @@ GEN_CASES = {  # name: (map, K moving obstacles = round(0.01 * H * W)), at the p
 }
 
 
-def measure_generation(case: str, backend: str, count: int, reps: int) -> dict:
-    """CPU ms per world (one thread) of generating ``count`` worlds of ``case`` with ``backend``: the
-    median of ``reps`` calls after one warm-up call of the same size (compilation, first-touch page
-    faults of the arrays; a pool generates worlds call after call, so the steady state is what the
-    env pays)."""
+def measure_generation(case: str, count: int, reps: int) -> dict:
+    """CPU ms per world (one thread) of generating ``count`` worlds of ``case``: the median of ``reps``
+    calls after one warm-up call of the same size (compilation, first-touch page faults of the arrays;
+    a pool generates worlds call after call, so the steady state is what the env pays)."""
     import numpy as np
     import torch
 
@@ -113,15 +112,15 @@ def measure_generation(case: str, backend: str, count: int, reps: int) -> dict:
         tile = load_movingai(ROOT / "data" / "movingai" / "random-64-64-20.map")
         kwargs = {"fixed_map": np.tile(tile, (4, 4))}
     gen = torch.Generator().manual_seed(0)
-    generate_worlds(count, k, gen, backend=backend, **kwargs)  # compile / warm up
+    generate_worlds(count, k, gen, **kwargs)  # compile / warm up
     walls, cpus = [], []
     for _ in range(reps):
         t0, c0 = time.perf_counter(), time.process_time()
-        generate_worlds(count, k, gen, backend=backend, **kwargs)
+        generate_worlds(count, k, gen, **kwargs)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     wall, cpu = float(np.median(walls)), float(np.median(cpus))
-    return {"case": case, "backend": backend, "worlds": count, "reps": reps,
+    return {"case": case, "worlds": count, "reps": reps,
             "cpu_ms_per_world": cpu / count * 1e3, "wall_ms_per_world": wall / count * 1e3}  # fmt: skip
 
 
@@ -129,17 +128,9 @@ def generation_table(args: argparse.Namespace) -> list[dict]:
     rows = []
     for case in GEN_CASES:
         count = 1024 if "50x50" in case else (256 if "100" in case else 16)
-        reps = 1 if "256" in case else 5  # the torch planner takes ~40 s per call of 16 256x256 worlds
-        pair = {b: run_child(f"gen:{case}:{b}:{count}:{reps}", args) for b in ("numba", "torch")}
-        pair["numba"]["speedup_vs_torch"] = (
-            pair["torch"]["cpu_ms_per_world"] / pair["numba"]["cpu_ms_per_world"]
-        )
-        rows += [pair["numba"], pair["torch"]]
-        print(
-            f"{case:18s} numba {pair['numba']['cpu_ms_per_world']:.3f} ms/world, batched torch "
-            f"{pair['torch']['cpu_ms_per_world']:.3f} ms/world: {pair['numba']['speedup_vs_torch']:.1f}x",
-            flush=True,
-        )
+        row = run_child(f"gen:{case}:{count}:5", args)
+        rows.append(row)
+        print(f"{case:18s} {row['cpu_ms_per_world']:.3f} ms/world", flush=True)
     return rows
 
 
@@ -177,8 +168,8 @@ def child(args: argparse.Namespace) -> None:
     if args.child == "pogema":
         res = measure_pogema(args.seconds)
     elif args.child.startswith("gen:"):
-        _, case, backend, count, reps = args.child.split(":")
-        res = measure_generation(case, backend, int(count), int(reps))
+        _, case, count, reps = args.child.split(":")
+        res = measure_generation(case, int(count), int(reps))
     else:
         res = measure_hybridnav(int(args.child), args.seconds, args.override, args.threads, args.device)
     print("RESULT " + json.dumps(res))
@@ -275,13 +266,10 @@ def main() -> None:
         args.json.write_text(json.dumps(out, indent=2))
     if not gen_rows:
         return
-    print("\n| worlds | numba (ms/world, 1 thread) | batched torch (ms/world, 1 thread) | speed-up |")
-    print("|---|---:|---:|---:|")
-    for a, b in zip(gen_rows[::2], gen_rows[1::2], strict=True):
-        print(
-            f"| {a['case']} | {a['cpu_ms_per_world']:.3f} | {b['cpu_ms_per_world']:.3f} | "
-            f"{a['speedup_vs_torch']:.1f}x |"
-        )
+    print("\n| worlds | CPU ms/world (1 thread) |")
+    print("|---|---:|")
+    for r in gen_rows:
+        print(f"| {r['case']} | {r['cpu_ms_per_world']:.3f} |")
 
 
 if __name__ == "__main__":

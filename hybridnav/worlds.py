@@ -2,8 +2,8 @@
 
 A world is a static map, the robot's start and goal, its A* guidance P_g, the goal's static distance
 field (for guidance re-anchored at the robot, ``guidance.replan``), and the start, goal and route of
-every moving obstacle. Worlds are generated many at a time with the batched planner
-(:mod:`hybridnav.planning.batched`) so that resetting an environment is a copy, not a search.
+every moving obstacle. Worlds are generated many at a time by compiled single-grid searches
+(:mod:`hybridnav.planning.grid_search`) so that resetting an environment is a copy, not a search.
 
 All draws use the ``torch.Generator`` passed in; nothing touches global RNG state.
 """
@@ -18,12 +18,12 @@ import torch
 from numba import njit
 from tensordict import tensorclass
 
-from hybridnav.maps.cells import cell_to_rc, rc_to_cell
-from hybridnav.maps.random import random_maps, random_maps_torch
+from hybridnav.maps.cells import rc_to_cell
+from hybridnav.maps.random import random_maps
 from hybridnav.planning.astar import astar
-from hybridnav.planning.batched import PackedGrids, distance_field, shortest_paths_packed
 from hybridnav.planning.grid_search import (
     astar_padded,
+    bfs_distances_flat,
     bfs_distances_padded,
     descend,
     mark_blocked,
@@ -86,22 +86,20 @@ class Worlds:
         return torch.cat([padded(a), padded(b)])
 
 
-def _sample_cells(allowed: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:
-    """k distinct uniformly drawn cells (M, k) from each row of ``allowed`` (M, C) bool."""
-    keys = torch.rand(allowed.shape, generator=generator, device=allowed.device)
-    keys = torch.where(allowed, keys, torch.full_like(keys, -1.0))
-    return keys.topk(k, dim=1).indices
-
-
 def dist_dtype(height: int, width: int) -> torch.dtype:
     """The compact dtype of :attr:`Worlds.goal_dist` on H x W maps (every distance is < H * W)."""
     return torch.int16 if height * width < 2**15 else torch.int32
 
 
-def goal_distances(blocked: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """(M, H, W) goal distance fields of maps ``blocked`` (M, H, W) bool, goals ``goal`` (M,) long."""
-    dist = distance_field(PackedGrids.from_free(~blocked), goal)
-    return dist.to(dist_dtype(*blocked.shape[1:]))
+def _goal_distances(blocked: np.ndarray, goal: tuple[int, int]) -> torch.Tensor:
+    """(H, W) goal distance field (in :func:`dist_dtype`) of map ``blocked`` (H, W) bool, -1 on static
+    obstacles and cells cut off from ``goal`` (row, col)."""
+    h, w = blocked.shape
+    dtype = np.int16 if dist_dtype(h, w) == torch.int16 else np.int32
+    dist = np.empty(h * w, dtype)
+    flat = np.ascontiguousarray(blocked, dtype=np.bool_).reshape(-1)
+    bfs_distances_flat(flat, h, w, rc_to_cell(goal[0], goal[1], w), dist, np.empty(h * w, np.int32))
+    return torch.from_numpy(dist.reshape(h, w))
 
 
 def _pad_to(x: torch.Tensor, length: int) -> torch.Tensor:
@@ -110,118 +108,6 @@ def _pad_to(x: torch.Tensor, length: int) -> torch.Tensor:
     return torch.cat([x, x[..., -1:].expand(*x.shape[:-1], length - x.shape[-1])], dim=-1)
 
 
-def _paths_chunked(
-    grids: PackedGrids, start: torch.Tensor, goal: torch.Tensor, chunk: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Shortest paths (M, L) and their move counts (M,), ``chunk`` searches at a time.
-
-    A chunk's BFS runs until its farthest target is reached, so searches are grouped by Manhattan
-    distance (a lower bound on the path length): short searches stop early instead of waiting for
-    the longest one of a mixed chunk.
-    """
-    (sr, sc), (gr, gc) = cell_to_rc(start, grids.width), cell_to_rc(goal, grids.width)
-    manhattan = (sr - gr).abs() + (sc - gc).abs()
-    order = manhattan.argsort()
-    paths, moves, workspace = [], [], []
-    for i in range(0, start.shape[0], chunk):
-        sel = order[i : i + chunk]
-        p, d = shortest_paths_packed(grids.take(sel), start[sel], goal[sel], workspace)
-        paths.append(p)
-        moves.append(d)
-    lmax = max(p.shape[1] for p in paths)
-    out_paths = torch.empty(start.shape[0], lmax, dtype=torch.int64, device=start.device)
-    out_moves = torch.empty(start.shape[0], dtype=torch.int64, device=start.device)
-    out_paths[order] = torch.cat([_pad_to(p, lmax) for p in paths])
-    out_moves[order] = torch.cat(moves)
-    return out_paths, out_moves
-
-
-def _generate_worlds_torch(
-    count: int,
-    num_obstacles: int,
-    generator: torch.Generator,
-    *,
-    height: int | None = None,
-    width: int | None = None,
-    density: float = 0.0,
-    fixed_map: np.ndarray | torch.Tensor | None = None,
-    device: torch.device | str = "cpu",
-    wave_bytes: int = 96 * 2**20,
-    sampler: Callable[[int, torch.Generator], np.ndarray] | None = None,
-) -> Worlds:
-    """:func:`generate_worlds` with ``backend="torch"``: the batched bit-packed BFS planner on ``device``
-    (same contract; ``wave_bytes`` bounds the stored BFS waves per chunk of searches)."""
-    device = torch.device(device)
-    if fixed_map is not None:
-        fixed = torch.as_tensor(np.asarray(fixed_map), dtype=torch.bool, device=device)
-        height, width = fixed.shape
-    if height is None or width is None:
-        raise ValueError("generate_worlds needs height and width, or a fixed_map")
-    n_cells = height * width
-    need = 2 + 2 * num_obstacles  # goal, start, obstacle starts and goals, all distinct
-
-    blocked = torch.zeros(count, height, width, dtype=torch.bool, device=device)
-    goal = torch.zeros(count, dtype=torch.int64, device=device)
-    goal_dist = torch.zeros(count, height, width, dtype=dist_dtype(height, width), device=device)
-    todo = torch.arange(count, device=device)
-    for _attempt in range(MAX_ATTEMPTS):
-        n = todo.numel()
-        if fixed_map is not None:
-            maps = fixed.expand(n, height, width)
-        elif sampler is not None:
-            maps = torch.from_numpy(np.ascontiguousarray(sampler(n, generator), dtype=np.bool_)).to(device)
-        else:
-            maps = random_maps_torch(n, height, width, density, generator, device)
-        free = ~maps
-        if not bool(free.view(n, -1).any(1).all()):
-            raise ValueError(f"map has no free cell (H={height}, W={width}, static density={density})")
-        g = _sample_cells(free.reshape(n, -1), 1, generator).squeeze(1)
-        dist = goal_distances(maps, g)  # one full BFS from the goal: its component and distances
-        ok = (dist >= 0).view(n, -1).sum(1) >= need
-        blocked[todo] = maps
-        goal[todo] = g
-        goal_dist[todo] = dist
-        todo = todo[~ok]
-        if todo.numel() == 0:
-            break
-    else:
-        raise _too_small(num_obstacles, need, height, width, density)
-
-    allowed = (goal_dist >= 0).view(count, n_cells)  # the goal's connected component
-    allowed.scatter_(1, goal.unsqueeze(1), False)
-    cells = _sample_cells(allowed, need - 1, generator)  # (P, 1 + 2K)
-    start = cells[:, 0]
-    ob_start = cells[:, 1 : 1 + num_obstacles]
-    ob_goal = cells[:, 1 + num_obstacles :]
-
-    grids = PackedGrids.from_free(~blocked)  # packed once, shared by the robot's and obstacles' searches
-    # Stored BFS waves cost about (H + W) * 2 * (H + 2) * Wd * 8 bytes per search: bound them per chunk.
-    per_search = 2 * (height + width + 4) * (height + 2) * grids.words.shape[-1] * 8
-    chunk = max(1, wave_bytes // per_search)
-    path, path_len = _paths_chunked(grids, start, goal, chunk)
-
-    k = num_obstacles
-    if k:
-        routes, moves = _paths_chunked(grids.repeat_each(k), ob_start.reshape(-1), ob_goal.reshape(-1), chunk)
-        routes = routes.view(count, k, -1)
-        route_len = (moves + 1).view(count, k)
-    else:
-        routes = torch.zeros(count, 0, 2, dtype=torch.int64, device=device)
-        route_len = torch.zeros(count, 0, dtype=torch.int64, device=device)
-    return Worlds(
-        blocked=blocked,
-        start=start,
-        goal=goal,
-        path=path,
-        path_len=path_len,
-        routes=routes,
-        route_len=route_len,
-        goal_dist=goal_dist,
-        batch_size=[count],
-    )
-
-
-# ---------------------------------------------------------------------------- compiled generator
 @njit(cache=True, nogil=True)
 def _goals_and_fields(blocked, u_goal, h, w, unpad, goal, dist, comp, lo, hi):
     """Worlds lo..hi: the goal (the ``int(u * free)``-th free cell), its distance field and the size
@@ -358,7 +244,6 @@ def generate_worlds(
     density: float = 0.0,
     fixed_map: np.ndarray | torch.Tensor | None = None,
     device: torch.device | str = "cpu",
-    backend: str = "numba",
     workers: int = 1,
     sampler: Callable[[int, torch.Generator], np.ndarray] | None = None,
 ) -> Worlds:
@@ -376,30 +261,15 @@ def generate_worlds(
     neighbour one move closer, in the order up, down, left, right); each obstacle's route is an A*
     shortest path from its start to its goal.
 
+    The searches are compiled single-grid kernels (:mod:`hybridnav.planning.grid_search`) run on the
+    CPU; the result is moved to ``device``.
+
     Args:
-        backend: ``numba`` (default): compiled single-grid searches on the CPU
-            (:mod:`hybridnav.planning.grid_search`), the result moved to ``device``; ``torch``: the
-            batched bit-packed BFS planner (:mod:`hybridnav.planning.batched`) on ``device``, for
-            CUDA. Both give valid worlds of the same distribution; the seeded streams differ.
-        workers: threads the numba backend splits the worlds over (the searches release the GIL).
+        workers: threads the searches split the worlds over (the kernels release the GIL).
         sampler: draws the maps instead of the random maps of ``density``: called as
             ``sampler(n, generator)`` for each round of draws, it returns (n, H, W) bool maps
             (a :class:`hybridnav.maps.families.MapSampler`: structured families, density ranges).
     """
-    if backend == "torch":
-        return _generate_worlds_torch(
-            count,
-            num_obstacles,
-            generator,
-            height=height,
-            width=width,
-            density=density,
-            fixed_map=fixed_map,
-            device=device,
-            sampler=sampler,
-        )
-    if backend != "numba":
-        raise ValueError(f"generate_worlds: backend must be 'numba' or 'torch', got {backend!r}")
     device = torch.device(device)
     if fixed_map is not None:
         fixed = np.ascontiguousarray(torch.as_tensor(np.asarray(fixed_map)).cpu().numpy(), dtype=np.bool_)
@@ -537,6 +407,6 @@ def make_world(
         path_len=torch.tensor([len(path) - 1]),
         routes=route_t.unsqueeze(0),
         route_len=torch.tensor([[len(r) for r in routes]], dtype=torch.int64).view(1, len(routes)),
-        goal_dist=goal_distances(blocked_t, goal_t),
+        goal_dist=_goal_distances(grid, goal).unsqueeze(0),
         batch_size=[1],
     )

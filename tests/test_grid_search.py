@@ -7,9 +7,8 @@ import pytest
 import torch
 
 from hybridnav.maps import parse_ascii_map
-from hybridnav.maps.random import num_blocked, random_maps, random_maps_torch
+from hybridnav.maps.random import num_blocked, random_maps
 from hybridnav.planning import astar, bfs_distances
-from hybridnav.planning.batched import shortest_paths
 from hybridnav.planning.grid_search import astar_path, bfs_distances_flat, descend
 from hybridnav.worlds import _Threads, generate_worlds
 
@@ -76,24 +75,43 @@ def test_astar_trivial_and_blocked_endpoints():
     assert astar_path(grid, (0, 0), (0, 2)) is None  # blocked goal
 
 
-def test_descent_gives_the_batched_planner_s_path():
-    """Guidance read off the goal's field is cell for cell the batched bit-packed planner's path."""
+def _reference_descent(dist, start):
+    """The guidance rule spelled out: from ``start`` (row, col), step to the first neighbour in the order
+    up, down, left, right that is one move closer on the field ``dist`` (H, W), until the source."""
+    h, w = dist.shape
+    r, c = start
+    cells = [r * w + c]
+    while dist[r, c] > 0:
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < h and 0 <= nc < w and dist[nr, nc] == dist[r, c] - 1:
+                r, c = nr, nc
+                break
+        cells.append(r * w + c)
+    return cells
+
+
+def test_descent_takes_the_first_closer_neighbour_up_down_left_right():
+    """Guidance read off the goal's field is cell for cell the spelled-out rule's path, a shortest path."""
     h, w = 30, 37
     maps = _maps(16, h, w, 0.25, seed=11)
     rng = np.random.default_rng(0)
-    goals, starts = [], []
+    checked = 0
     for grid in maps:
         free = np.flatnonzero(~grid.reshape(-1))
-        goals.append(int(rng.choice(free)))
-        starts.append(int(rng.choice(free)))
-    ref_paths, ref_len = shortest_paths(torch.from_numpy(~maps), torch.tensor(starts), torch.tensor(goals))
-    for i, grid in enumerate(maps):
+        goal, start = (int(c) for c in rng.choice(free, 2, replace=False))
+        ref_dist = np.asarray(bfs_distances(grid, divmod(goal, w)))
+        if ref_dist.reshape(-1)[start] < 0:
+            continue
         dist = np.empty(h * w, np.int16)
-        bfs_distances_flat(grid.reshape(-1), h, w, goals[i], dist, np.empty(h * w, np.int32))
+        bfs_distances_flat(grid.reshape(-1), h, w, goal, dist, np.empty(h * w, np.int32))
         out = np.empty(h * w, np.int64)
-        n = descend(dist, h, w, starts[i], out)
-        assert n == int(ref_len[i])
-        np.testing.assert_array_equal(out[:n], ref_paths[i, :n].numpy())
+        n = descend(dist, h, w, start, out)
+        ref = _reference_descent(ref_dist, divmod(start, w))
+        assert n == len(ref) == len(astar(grid, divmod(start, w), divmod(goal, w)))
+        np.testing.assert_array_equal(out[:n], ref)
+        checked += 1
+    assert checked >= 10
 
 
 def test_random_maps_block_exactly_and_uniformly():
@@ -103,8 +121,6 @@ def test_random_maps_block_exactly_and_uniformly():
     freq = maps.mean(0)  # every cell blocked with probability 13/42
     p = num_blocked(h, w, density) / (h * w)
     assert np.abs(freq - p).max() < 4 * np.sqrt(p * (1 - p) / 4000)
-    torch_maps = random_maps_torch(8, h, w, density, torch.Generator().manual_seed(0), torch.device("cpu"))
-    assert (torch_maps.view(8, -1).sum(1) == num_blocked(h, w, density)).all()
 
 
 def _check_worlds(w, num_obstacles):
@@ -130,14 +146,13 @@ def _check_worlds(w, num_obstacles):
         np.testing.assert_array_equal(w.goal_dist[i].numpy(), dist)
 
 
-@pytest.mark.parametrize("backend", ["numba", "torch"])
-def test_both_backends_generate_valid_worlds(backend):
+def test_generated_worlds_are_valid():
     gen = torch.Generator().manual_seed(4)
-    w = generate_worlds(12, 6, gen, height=21, width=26, density=0.3, backend=backend)
+    w = generate_worlds(12, 6, gen, height=21, width=26, density=0.3)
     _check_worlds(w, 6)
 
 
-def test_numba_worlds_on_a_fixed_map_and_with_threads_are_the_same_stream():
+def test_worlds_on_a_fixed_map_and_with_threads_are_the_same_stream():
     grid = np.zeros((24, 24), bool)
     grid[5:19, 12] = True  # a wall
     one = generate_worlds(160, 5, torch.Generator().manual_seed(9), fixed_map=grid)
@@ -154,7 +169,5 @@ def test_numba_worlds_on_a_fixed_map_and_with_threads_are_the_same_stream():
 
 def test_generation_errors_name_the_problem():
     gen = torch.Generator().manual_seed(0)
-    with pytest.raises(ValueError, match="backend must be 'numba' or 'torch'"):
-        generate_worlds(2, 1, gen, height=8, width=8, backend="cuda")
     with pytest.raises(ValueError, match="no connected free area of 46 cells"):
         generate_worlds(2, 22, gen, height=8, width=8, density=0.3)

@@ -52,9 +52,12 @@ def test_worlds_index_move_and_concatenate_as_a_tensorclass():
 
 def test_a_hand_built_world_is_a_pool_of_one():
     blocked = np.zeros((3, 4), dtype=bool)
+    blocked[0, 3] = blocked[1, 0] = True
     w = make_world(blocked, (0, 0), (2, 3), routes=[[(1, 1), (1, 2)]])
     assert len(w) == 1 and int(w.start) == 0 and int(w.goal) == rc_to_cell(2, 3, 4)
     assert w.routes[0, 0].tolist() == [5, 6] and int(w.path_len) == 5
+    assert w.goal_dist.dtype == torch.int16 and w.goal_dist.shape == (1, 3, 4)
+    assert w.goal_dist[0].tolist() == [[5, 4, 3, -1], [-1, 3, 2, 1], [3, 2, 1, 0]]
 
 
 def test_the_seeded_world_stream_is_pinned():

@@ -1,12 +1,9 @@
 """Random maps: H x W grids with exactly ``round(density * H * W)`` blocked cells, drawn uniformly.
 
-Two samplers with the same distribution (every set of that many cells equally likely), drawing from
-the ``torch.Generator`` they are given and nothing else:
-
-* :func:`random_maps` (default, CPU): a partial Fisher-Yates shuffle per map, compiled with numba,
-  consuming ``round(density * H * W)`` float64 uniforms per map;
-* :func:`random_maps_torch`: one uniform key per cell and ``topk``, all maps at once on the
-  generator's device (CPU or CUDA), for the batched torch planner.
+:func:`random_maps` draws every set of that many cells with equal probability by a partial
+Fisher-Yates shuffle per map, compiled with numba, consuming ``round(density * H * W)`` float64
+uniforms per map from the ``torch.Generator`` it is given and nothing else; :func:`random_maps_ranged`
+does the same with a density per map.
 """
 
 from __future__ import annotations
@@ -81,17 +78,3 @@ def random_maps_ranged(
         u = torch.rand(count, kmax, generator=generator, dtype=torch.float64, device=generator.device)
         _fisher_yates_block_k(u.cpu().numpy(), k, out)
     return out.reshape(count, height, width)
-
-
-def random_maps_torch(
-    count: int, height: int, width: int, density: float, generator: torch.Generator, device: torch.device
-) -> torch.Tensor:
-    """(count, H, W) bool maps on ``device`` with exactly ``num_blocked`` blocked cells each (topk of
-    uniform keys)."""
-    n_cells = height * width
-    k = num_blocked(height, width, density)
-    keys = torch.rand(count, n_cells, generator=generator, device=device)
-    blocked = torch.zeros(count, n_cells, dtype=torch.bool, device=device)
-    if k:
-        blocked.scatter_(1, keys.topk(k, dim=1).indices, True)
-    return blocked.view(count, height, width)

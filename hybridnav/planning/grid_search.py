@@ -8,8 +8,7 @@ over threads that way; see :func:`hybridnav.worlds.generate_worlds`).
 * :func:`bfs_distances_flat`: BFS distance field from one cell (-1 where not reachable);
   :func:`bfs_distances_padded` is the same search on a padded grid with caller-owned scratch.
 * :func:`descend`: the shortest path from a cell to the field's source, stepping to the first neighbour
-  one move closer: the same path the batched bit-packed planner reads off its waves
-  (:mod:`hybridnav.planning.batched`).
+  one move closer.
 * :func:`astar_padded`: A* with the Manhattan heuristic on unit costs, its open list two LIFO stacks (on
   a 4-connected grid a neighbour's f is the parent's f or f + 2, so the open list only ever holds two
   f values). Expansions follow f, so the path is optimal; the LIFO order breaks ties towards the most
