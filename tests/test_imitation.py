@@ -7,10 +7,11 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from hybridnav.env import GridNavEnv
 from hybridnav.models import MLP
 from hybridnav.models.actors import greedy_policy
 from hybridnav.rollout.runner import EvaluationSet
-from hybridnav.training import load_policy, run_settings, train
+from hybridnav.training import imitation, load_policy, run_settings, train
 from hybridnav.training.export import export_model
 from hybridnav.training.imitation import ImitationSettings, warm_start
 
@@ -45,6 +46,31 @@ def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():
     frozen, stats = cloned_success(1e-9, rounds=1, frames=4096, epochs=1)
     assert stats["imitation/accuracy"] < 0.4
     assert frozen < 0.1, f"greedy success {frozen:.1%} with a near-zero learning rate"
+
+
+def test_collected_states_are_in_step_order_and_do_not_depend_on_the_collector_batch(monkeypatch):
+    world = run_settings(compose_cfg(*SMALL, "env.action_mask=static")).world
+    torch.manual_seed(0)
+    net = MLP((6, 15, 15), 5, hidden=32)
+
+    def collect(env, learner):  # 21 steps of 16 envs (336 frames, 330 asked for), from a fresh reset
+        return imitation._collect(env, "reactive", learner, 330, torch.Generator().manual_seed(3))
+
+    whole_env, split_env = GridNavEnv(world, num_envs=16), GridNavEnv(world, num_envs=16)
+    first = GridNavEnv(world, num_envs=16).reset()
+    whole = [collect(whole_env, None), collect(whole_env, net)]  # one 336-frame batch per round
+    monkeypatch.setattr(imitation, "COLLECT_FRAMES_PER_BATCH", 16 * 5)  # seven 3-step batches per round
+    split = [collect(split_env, None), collect(split_env, net)]
+    for (obs, labels, masks, stats), (obs2, labels2, masks2, stats2) in zip(whole, split, strict=True):
+        assert obs.shape == (336, 6, 15, 15) and obs.dtype == torch.int8 and masks.shape == (336, 5)
+        assert torch.equal(obs, obs2) and torch.equal(labels, labels2) and torch.equal(masks, masks2)
+        assert stats == stats2 and stats["episodes"] > 0
+    obs, _, masks, _ = whole[0]  # step 0 of round 0 comes first: the states of a fresh env's reset
+    assert torch.equal(obs[:16], (first.get("observation") * 2).to(torch.int8))
+    assert torch.equal(masks[:16], first.get("action_mask"))
+    assert whole[0][3]["learner_agreement"] == 1.0  # round 0: the expert drives
+    assert whole[1][3]["learner_agreement"] < 1.0  # a DAgger round: the untrained learner drives
+    assert not torch.equal(whole[0][0], whole[1][0])  # each round resets onto fresh worlds
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,8 @@ Round 0 lets the expert drive the batched env and records (observation, expert a
 later round lets the *learner* drive (half the envs greedy, half sampling from its softmax, so the data
 covers the states the greedy policy reaches and their neighbours) while the expert labels each state
 (DAgger: Ross et al., 2011). After each round the learner is trained by cross-entropy on all the data
-gathered so far. PPO then starts from these weights.
+gathered so far. PPO then starts from these weights. The states are collected by TorchRL's collector,
+the one that collects PPO's batches, with a policy that writes the expert's label beside the action.
 
 The experts (:mod:`hybridnav.experts`) are tensor programs over the whole batch, so labelling costs
 about as much as stepping the env. Observations are stored as ``int8`` (twice the value: with the
@@ -20,7 +21,11 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import Composite
 
 from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
@@ -44,6 +49,52 @@ def check_storable(moving_value: float) -> None:
         )
 
 
+#: The most frames in one collector batch: a batch's float observations (and their ``"next"`` copies) are
+#: held until they are stored as int8
+COLLECT_FRAMES_PER_BATCH = 32_768
+
+
+class _Labeller(TensorDictModuleBase):
+    """The collector's policy while imitating: it writes the expert's action for each state
+    (``"expert_action"``) and the action that drives the env (``"action"``): the expert's own (no
+    ``learner``, round 0) or the learner's (DAgger rounds), greedy in the first half of the envs and
+    sampled from its softmax (drawn from ``generator``) in the rest.
+
+    It declares its outputs in ``spec``, so the collector never calls it just to discover them (that call
+    would draw from ``generator``)."""
+
+    def __init__(self, env: GridNavEnv, expert: str, learner: nn.Module | None, generator: torch.Generator):
+        super().__init__()
+        self.in_keys = (
+            ["observation", "action_mask"]
+            if "action_mask" in env.observation_spec.keys()
+            else ["observation"]
+        )
+        self.out_keys = ["action", "expert_action"]
+        self.spec = Composite(
+            action=env.action_spec.clone(), expert_action=env.action_spec.clone(), shape=env.batch_size
+        )
+        self.env, self.expert, self.learner, self.generator = env, expert, learner, generator
+        self.greedy_half = torch.arange(env.num_envs, device=env.device) < env.num_envs // 2
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        label = expert_actions(self.expert, self.env, td)
+        if self.learner is None:
+            action = label
+        else:
+            logits = masked_scores(self.learner(td.get("observation")), td.get("action_mask", None))
+            sampled = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator).squeeze(1)
+            action = torch.where(self.greedy_half, logits.argmax(-1), sampled)
+        return td.set("expert_action", label).set("action", action)
+
+
+def _steps_per_batch(steps: int, num_envs: int) -> int:
+    """The largest divisor of ``steps`` whose batch stays within :data:`COLLECT_FRAMES_PER_BATCH` frames:
+    whole batches cover exactly ``steps`` steps."""
+    cap = max(1, COLLECT_FRAMES_PER_BATCH // num_envs)
+    return max(d for d in range(1, min(steps, cap) + 1) if steps % d == 0)
+
+
 @torch.no_grad()
 def _collect(
     env: GridNavEnv,
@@ -52,38 +103,44 @@ def _collect(
     frames: int,
     generator: torch.Generator,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, dict[str, float]]:
-    """``frames`` labelled states: (obs int8 (M, C, S, S), labels (M,) long, masks (M, 5) bool or None)."""
+    """``frames`` labelled states (rounded up to whole steps of all envs), collected by TorchRL's
+    collector from a fresh reset of ``env``: (obs int8 (M, C, S, S), labels (M,) long, masks (M, 5) bool
+    or None), in step order (step t's envs before step t + 1's)."""
     n = env.num_envs
     steps = -(-frames // n)
+    chunk = _steps_per_batch(steps, n)
+    collector = Collector(
+        env,
+        _Labeller(env, expert, learner, generator),
+        frames_per_batch=chunk * n,
+        total_frames=-1,  # a finite budget would close the env after the last batch
+        device=env.device,
+        auto_register_policy_transforms=False,
+        trust_policy=True,  # the policy runs on the env's device (round 0 has no parameters to tell)
+        track_traj_ids=False,
+        return_same_td=True,  # each batch is stored (as int8, or cloned) before the next one
+    )
     obs_buf, lab_buf, mask_buf = [], [], []
-    agree = torch.zeros((), dtype=torch.int64)
-    episodes = successes = 0
-    greedy_half = torch.arange(n, device=env.device) < n // 2
-    td = env.reset()
-    for _ in range(steps):
-        obs = td.get("observation")
-        mask = td.get("action_mask", None)
-        label = expert_actions(expert, env, td)
-        if learner is None:
-            action = label
-        else:
-            logits = masked_scores(learner(obs), mask)
-            sampled = torch.multinomial(torch.softmax(logits, -1), 1, generator=generator).squeeze(1)
-            action = torch.where(greedy_half, logits.argmax(-1), sampled)
-            agree += (action == label).sum()
-        obs_buf.append((obs * 2).to(torch.int8))
-        lab_buf.append(label)
-        if mask is not None:
-            mask_buf.append(mask.clone())
-        td.set("action", action)
-        out, td = env.step_and_maybe_reset(td)
-        done = out.get(("next", "done")).reshape(n)
-        episodes += int(done.sum())
-        successes += int(out.get(("next", "success")).reshape(n)[done].sum())
+    agree = episodes = successes = 0
+    try:
+        for _, batch in zip(range(steps // chunk), collector, strict=False):  # range first: no extra batch
+            step_major = batch.transpose(0, 1)  # (T, N): the order the states were visited in
+            obs = step_major.get("observation")  # (T, N, C, S, S)
+            obs_buf.append((obs * 2).to(torch.int8).reshape(-1, *obs.shape[2:]))
+            label = step_major.get("expert_action").reshape(-1).clone()
+            lab_buf.append(label)
+            if "action_mask" in batch.keys():
+                mask_buf.append(step_major.get("action_mask").reshape(label.shape[0], -1).clone())
+            agree += int((step_major.get("action").reshape(-1) == label).sum())
+            done = batch.get(("next", "done")).reshape(-1)
+            episodes += int(done.sum())
+            successes += int(batch.get(("next", "success")).reshape(-1)[done].sum())
+    finally:
+        collector.shutdown(close_env=False)  # the env serves every round
     stats = {
         "episodes": float(episodes),
         "success_rate": successes / max(episodes, 1),
-        "learner_agreement": float(agree) / (steps * n) if learner is not None else 1.0,
+        "learner_agreement": agree / (steps * n) if learner is not None else 1.0,
     }
     masks = torch.cat(mask_buf) if mask_buf else None
     return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
