@@ -7,7 +7,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from hybridnav.cli import composition_error_message
-from hybridnav.config import obs_shape, world_settings
+from hybridnav.config import flatten, obs_shape, world_settings
 from hybridnav.env import make_env
 from hybridnav.training.config import run_settings
 
@@ -181,3 +181,15 @@ def test_experiment_presets_name_their_recipe(name):
     preset.pop("experiment")
     plain.pop("experiment")
     assert preset != plain
+
+
+def test_the_defaults_are_the_paper_faithful_recipe():
+    """A plain ``python train.py`` trains what ``+experiment=hybrid_paper`` (models/hybrid_paper.pt)
+    trains: the two configs differ only in the preset's name, its seed and its thread count."""
+    plain = flatten(OmegaConf.to_container(compose_cfg(), resolve=True))
+    paper = flatten(OmegaConf.to_container(compose_cfg("+experiment=hybrid_paper"), resolve=True))
+    differ = {k for k in set(plain) | set(paper) if plain.get(k) != paper.get(k)}
+    assert differ == {"experiment", "seed", "train.num_threads"}
+    assert plain["fov.moving_value"] == 2.0 and plain["algo.anneal_lr"] is True
+    cfg = compose_cfg()
+    assert cfg.train.imitation is None and cfg.env.action_mask == "none" and cfg.model.hidden == 128

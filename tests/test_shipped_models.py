@@ -12,6 +12,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import hybridnav
+from hybridnav.config import flatten
 from hybridnav.evaluation import evaluate
 from hybridnav.resources import is_pretrained_name
 from hybridnav.training import load_policy
@@ -109,15 +110,23 @@ def test_a_checkpoint_value_without_folder_or_suffix_is_a_name(value, is_name):
     assert is_pretrained_name(value) is is_name
 
 
-def test_the_layouts_model_names_its_preset_and_was_trained_as_it_says():
-    stored = torch.load(MODELS / "hybrid_layouts.pt", weights_only=True)["config"]
-    assert stored["experiment"] == "hybrid_layouts" and stored["map"]["kind"] == "mix"
+PRESETS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
+RECIPE_GROUPS = ("map", "env", "guidance", "reward", "fov", "model", "algo", "imitation")
+RECIPE_TRAIN_KEYS = ("imitation", "total_frames", "frames_per_batch", "num_envs", "eval_every")
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_each_shipped_model_names_its_preset_and_was_trained_as_it_says(name):
+    """``models/<name>.pt`` stores ``experiment: <name>``, and ``+experiment=<name>`` composes the recipe
+    its stored config records: every key it stores in the recipe groups, the train budget and cadence
+    keys and the seed (keys added to the schema after a model was trained are absent from its config)."""
+    stored = torch.load(MODELS / f"{name}.pt", weights_only=True)["config"]
+    assert stored["experiment"] == name
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        preset = OmegaConf.to_container(
-            compose("config", overrides=["+experiment=hybrid_layouts"]), resolve=True
-        )
-    for group in ("map", "env", "guidance", "reward", "fov", "model", "algo", "imitation"):
-        assert stored[group] == preset[group], group
-    for key in ("imitation", "total_frames", "frames_per_batch", "num_envs"):
+        preset = OmegaConf.to_container(compose("config", overrides=[f"+experiment={name}"]), resolve=True)
+    for group in RECIPE_GROUPS:
+        then, now = flatten(stored.get(group, {})), flatten(preset[group])
+        assert {k: now.get(k, "<unset>") for k in then} == then, group
+    for key in RECIPE_TRAIN_KEYS:
         assert stored["train"][key] == preset["train"][key], key
     assert stored["seed"] == preset["seed"]

@@ -6,16 +6,15 @@ experiment: hybrid
 seed: 1
 env:
   action_mask: static
-fov:
-  moving_value: 2.0
 model:
   hidden: 256
 algo:
   lr: 1.0e-4
-  anneal_lr: true
 train:
   imitation: fov_replan
   total_frames: 1000000
+  eval_every: 250000
+  num_threads: 1
 imitation:
   rounds: 6
   epochs: 3

@@ -9,13 +9,10 @@ seed: 1
 env:
   dynamic_density: 0.005
   action_mask: static
-fov:
-  moving_value: 2.0
 model:
   hidden: 256
 algo:
   lr: 1.0e-4
-  anneal_lr: true
 train:
   imitation: fov_replan
   total_frames: 2000000

@@ -4,10 +4,6 @@ defaults:
   - override /guidance: "off"
 experiment: no_guidance
 seed: 1
-fov:
-  moving_value: 2.0
-algo:
-  anneal_lr: true
 train:
   total_frames: 2000000
   num_threads: 1
