@@ -9,6 +9,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from hybridnav.config import FovSettings
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, RIGHT, UP
 from hybridnav.evaluation import FovReplanPolicy, GoalReplanPolicy, ReactivePolicy, run_episodes
@@ -60,12 +61,13 @@ def test_progress_field_matches_brute_force_search():
 
 
 def observation(static=(), moving=(), ahead=(), reached=(), goal=None) -> torch.Tensor:
-    """One (1, 2, S, S) observation frame from window cells (row, col)."""
+    """One (1, 2, S, S) observation frame from window cells (row, col); moving obstacles carry the default
+    ``fov.moving_value``."""
     obs = torch.zeros(1, 2, S, S)
     for rc in static:
         obs[0, 0][rc] = 1.0
     for rc in moving:
-        obs[0, 0][rc] = -1.0
+        obs[0, 0][rc] = FovSettings.moving_value
     for rc in ahead:
         obs[0, 1][rc] = 1.0
     for rc in reached:

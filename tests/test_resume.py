@@ -60,7 +60,9 @@ def max_weight_difference(a: dict, b: dict) -> float:
     return max((a[n][k].float() - b[n][k].float()).abs().max().item() for n in nets for k in a[n])
 
 
-PPO = ["algo.minibatch_size=128"]
+#: without annealing the learning rate does not depend on train.total_frames: a run stopped early is the
+#: start of the longer run
+PPO = ["algo.minibatch_size=128", "algo.anneal_lr=false"]
 
 
 def run(run_dir: Path, total_frames: int, *extra: str):
