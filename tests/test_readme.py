@@ -109,6 +109,22 @@ def test_relative_links_resolve(page):
     assert not bad, f"{page.relative_to(ROOT)}: " + "; ".join(bad)
 
 
+#: A repository path in inline code: a top-level folder of the repository, then a path (no placeholders).
+REPO_PATH = re.compile(r"`((?:benchmarks|conf|data|docs|hybridnav|models|results|tests)/[\w./-]*)`")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_repository_paths_in_the_text_exist(page):
+    """Every repository path a page names in inline code exists in the repository (``hybridnav/_data/``
+    is built by the wheel, ``hybridnav/GridNav-v0`` is the Gymnasium id)."""
+    text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.M | re.S)
+    paths = {
+        p for p in REPO_PATH.findall(text) if not p.startswith(("hybridnav/_data", "hybridnav/GridNav-"))
+    }
+    missing = sorted(p for p in paths if not (ROOT / p).exists())
+    assert not missing, f"{page.relative_to(ROOT)} names paths the repository does not have: {missing}"
+
+
 def test_results_markers_are_where_the_report_can_rewrite_them():
     for page in (README, ROOT / "docs" / "results.md"):
         text = page.read_text()
