@@ -279,8 +279,26 @@ class CNNSettings:
     strides: list[int] = field(default_factory=lambda: [2, 1])  #: stride (1 or 2) of each convolution
 
 
+@dataclass(frozen=True)
+class RecurrentSettings:
+    """``model=gru``: a recurrent policy (:class:`hybridnav.models.RecurrentNetworks`, PPO only). An encoder
+    (the ``encoder`` network's layers, its output sized ``hidden``, then ReLU) feeds a TorchRL
+    ``GRUModule`` or ``LSTMModule`` (``cell``) of ``memory`` units, whose output feeds the actor's logits
+    and the critic's value (one linear head each; actor and critic share encoder and cell). The recurrent
+    state is carried by the collector, reset at episode starts, and replayed by the PPO loss over the
+    stored trajectories."""
+
+    name: str = "gru"
+    cell: str = "gru"  #: ``gru`` or ``lstm``
+    encoder: str = "mlp"  #: the encoder's layers: ``mlp`` or ``cnn`` (then ``channels`` / ``strides``)
+    hidden: int = 128  #: the encoder's hidden width and its output width (the cell's input)
+    memory: int = 128  #: the cell's hidden state size
+    channels: list[int] = field(default_factory=lambda: [16, 32])  #: ``encoder=cnn``: channels per conv
+    strides: list[int] = field(default_factory=lambda: [2, 1])  #: ``encoder=cnn``: stride per conv
+
+
 #: ``model`` group: the settings (and schema) of each option.
-ModelSettings = MLPSettings | CNNSettings
+ModelSettings = MLPSettings | CNNSettings | RecurrentSettings
 
 
 @dataclass(frozen=True)
@@ -395,7 +413,9 @@ def names_of(family: str) -> tuple[str, ...]:
 PPO_NAMES = names_of("ppo")
 DQN_NAMES = names_of("dqn")
 #: ``model`` group: the schema of each option (the networks: :data:`hybridnav.models.MODELS`).
-MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSettings, "cnn": CNNSettings}
+MODEL_SCHEMAS: dict[str, type] = {"mlp": MLPSettings, "cnn": CNNSettings, "gru": RecurrentSettings}
+#: ``model.cell`` of ``model=gru``: the TorchRL recurrent module of each choice
+RECURRENT_CELLS = ("gru", "lstm")
 
 
 @dataclass

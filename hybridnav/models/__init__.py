@@ -14,9 +14,10 @@ from hybridnav.config import MODEL_SCHEMAS
 from hybridnav.models.actors import MASK_KEY, greedy_policy, ppo_actor, ppo_critic, q_actor
 from hybridnav.models.cnn import CNN
 from hybridnav.models.mlp import MLP
+from hybridnav.models.recurrent import RecurrentNetworks
 
 NUM_ACTIONS = 5
-MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN}
+MODELS: dict[str, type[nn.Module]] = {"mlp": MLP, "cnn": CNN, "gru": RecurrentNetworks}
 
 
 def action_spec(device: torch.device | str = "cpu") -> Categorical:
@@ -68,5 +69,6 @@ __all__ = [
     "ppo_actor",
     "ppo_critic",
     "q_actor",
+    "RecurrentNetworks",
     "uses_action_mask",
 ]

@@ -8,16 +8,20 @@ ids of shape (B,) as the env's ``Categorical(5)`` action spec expects. With ``ac
 env runs with ``env.action_mask`` other than ``none``) they also read ``"action_mask"`` (B, 5) bool and
 never choose a masked action: the PPO actor samples from a ``MaskedCategorical``, the Q-actor and the
 greedy policies take the argmax over the allowed actions only (TorchRL's ``action_mask_key`` idiom).
+A :class:`~hybridnav.models.recurrent.RecurrentNetworks` (``model=gru``) also reads and writes its
+recurrent state and ``"is_init"`` (see :mod:`hybridnav.models.recurrent`).
 """
 
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torch.distributions import Categorical
 from torchrl.data import TensorSpec
 from torchrl.modules import MaskedCategorical, ProbabilisticActor, QValueActor, ValueOperator
+
+from hybridnav.models.recurrent import MEMORY_KEY, RecurrentNetworks
 
 OBS_KEY = "observation"
 MASK_KEY = "action_mask"
@@ -55,9 +59,13 @@ def ppo_actor(
 
     With ``action_mask`` the distribution is ``MaskedCategorical(logits, mask=td["action_mask"])``:
     masked actions have probability 0 (log-prob -inf) and are never sampled. ``in_key`` is what ``net``
-    reads (the observation, or a precomputed hidden layer for the PPO loss's fused first layers).
+    reads (the observation, or a precomputed hidden layer for the PPO loss's fused first layers). A
+    :class:`~hybridnav.models.recurrent.RecurrentNetworks` gives the logits of its trunk and actor head.
     """
-    logits = TensorDictModule(net, in_keys=[in_key], out_keys=["logits"])
+    if isinstance(net, RecurrentNetworks):
+        logits: TensorDictModuleBase = net.logits_module()
+    else:
+        logits = TensorDictModule(net, in_keys=[in_key], out_keys=["logits"])
     if action_mask:
         in_keys: list[str] | dict[str, str] = {"logits": "logits", "mask": MASK_KEY}
         distribution: type = MaskedCategorical
@@ -73,8 +81,11 @@ def ppo_actor(
     )
 
 
-def ppo_critic(net: nn.Module, in_key: str = OBS_KEY) -> ValueOperator:
-    """State value ``"state_value"`` (B, 1) from ``net`` with one output, reading ``in_key``."""
+def ppo_critic(net: nn.Module, in_key: str = OBS_KEY) -> TensorDictModuleBase:
+    """State value ``"state_value"`` (B, 1) from ``net`` with one output, reading ``in_key``; for a
+    :class:`~hybridnav.models.recurrent.RecurrentNetworks` its trunk and critic head."""
+    if isinstance(net, RecurrentNetworks):
+        return net.value_module()
     return ValueOperator(net, in_keys=[in_key])
 
 
@@ -94,8 +105,14 @@ def q_actor(net: nn.Module, action_spec: TensorSpec, action_mask: bool = False) 
     )
 
 
-def greedy_policy(net: nn.Module, action_mask: bool = False) -> TensorDictModule:
+def greedy_policy(net: nn.Module, action_mask: bool = False) -> TensorDictModuleBase:
     """Deterministic policy: ``"action"`` = argmax of ``net`` (logits for PPO, Q-values for DQN), over
-    the actions ``"action_mask"`` allows when ``action_mask``."""
+    the actions ``"action_mask"`` allows when ``action_mask``. For a
+    :class:`~hybridnav.models.recurrent.RecurrentNetworks`: its trunk, then the argmax of its actor head
+    (the caller carries the recurrent state: :class:`~hybridnav.rollout.policies.LearnedPolicy`)."""
+    if isinstance(net, RecurrentNetworks):
+        in_keys = [MEMORY_KEY, MASK_KEY] if action_mask else [MEMORY_KEY]
+        head = TensorDictModule(Argmax(net.actor_head), in_keys=in_keys, out_keys=["action"])
+        return TensorDictSequential(net.trunk(), head)
     in_keys = [OBS_KEY, MASK_KEY] if action_mask else [OBS_KEY]
     return TensorDictModule(Argmax(net), in_keys=in_keys, out_keys=["action"])

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import GRUModule, LSTMModule
 
 from hybridnav.config import ALGORITHMS
 from hybridnav.env.grid_env import IDLE, MOVES, GridNavEnv
@@ -187,12 +188,27 @@ class RandomPolicy(Policy):
         return torch.randint(0, len(MOVES), (env.num_envs,), generator=self.generator, device=env.device)
 
 
+def recurrent_state_keys(module: torch.nn.Module) -> tuple[str, ...]:
+    """The recurrent state keys a module reads (those of its TorchRL ``GRUModule`` / ``LSTMModule``
+    submodules, e.g. ``("recurrent_state",)``); empty for a feed-forward module."""
+    keys: list[str] = []
+    for m in module.modules():
+        if isinstance(m, (GRUModule, LSTMModule)):
+            keys += [k for k in m.in_keys[1:] if k != "is_init"]
+    return tuple(keys)
+
+
 class LearnedPolicy(Policy):
     """A trained actor (TensorDictModule reading ``"observation"``, writing ``"action"``).
 
     ``exploration`` is the TorchRL exploration type it runs under: ``DETERMINISTIC`` (default) for the
     greedy argmax, ``RANDOM`` to sample from a stochastic actor's distribution (``eval.actions=sample``;
     the draws come from torch's global RNG, which :func:`~hybridnav.evaluation.evaluate` seeds).
+
+    A recurrent actor (``model=gru``: it holds a ``GRUModule`` / ``LSTMModule``) gets its state carried
+    here, as the training collector carries it: every step passes each env's state and ``"is_init"``
+    (True on its episode's first step, where the module starts from zero) and keeps the state the
+    module returns under ``("next", <state key>)``; :meth:`reset` marks the envs that start an episode.
     """
 
     def __init__(
@@ -201,10 +217,32 @@ class LearnedPolicy(Policy):
         self.module = module
         self.name = name
         self.exploration = exploration
+        self.state_keys = recurrent_state_keys(module)
+        self.state: dict[str, torch.Tensor] = {}  # state key -> (N, layers, memory), after the last step
+        self.is_init: torch.Tensor | None = None  # (N, 1) bool: the env's next step starts an episode
+
+    def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
+        if not self.state_keys:
+            return
+        if self.is_init is None or self.is_init.shape[0] != env.num_envs:
+            self.is_init = torch.ones(env.num_envs, 1, dtype=torch.bool, device=env.device)
+            self.state = {}
+        self.is_init[env_ids] = True
+        for value in self.state.values():
+            value[env_ids] = 0.0
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        inputs = td.select("observation", "action_mask", strict=False).clone()
+        if self.state_keys:
+            if self.is_init is None:
+                self.reset(env, torch.arange(env.num_envs, device=env.device))
+            inputs.set("is_init", self.is_init.clone())
+            inputs.update(self.state)  # none before the first step: the module starts from zero
         with torch.no_grad(), set_exploration_type(self.exploration):
-            out = self.module(td.select("observation", "action_mask", strict=False).clone())
+            out = self.module(inputs)
+        if self.state_keys:
+            self.state = {k: out.get(("next", k)) for k in self.state_keys}
+            self.is_init.zero_()
         action = out.get("action")
         if action.shape == (env.num_envs, len(MOVES)):  # one-hot actions
             action = action.argmax(-1)

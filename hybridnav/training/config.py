@@ -21,6 +21,7 @@ from hybridnav.config import (
     LOGGERS,
     MODEL_SCHEMAS,
     PPO_NAMES,
+    RECURRENT_CELLS,
     WANDB_MODES,
     CNNSettings,
     CSVSettings,
@@ -30,6 +31,7 @@ from hybridnav.config import (
     MLPSettings,
     ModelSettings,
     PPOSettings,
+    RecurrentSettings,
     TensorboardSettings,
     TrainSettings,
     WandbSettings,
@@ -63,6 +65,7 @@ __all__ = [
     "MLPSettings",
     "ModelSettings",
     "PPOSettings",
+    "RecurrentSettings",
     "RunSettings",
     "TensorboardSettings",
     "TrainSettings",
@@ -197,9 +200,38 @@ def _check_imitation(
         check_storable(world.fov.moving_value)
 
 
+def _check_recurrent(m: RecurrentSettings, t: TrainSettings, algo: PPOSettings | DQNSettings) -> None:
+    """``model=gru``: PPO from scratch on one collector, minibatches of whole env rows."""
+    check_choice("model.cell", m.cell, RECURRENT_CELLS)
+    check_choice("model.encoder", m.encoder, ("mlp", "cnn"))
+    check_at_least("model.memory", m.memory, 1)
+    if algo.name not in PPO_NAMES:
+        raise ValueError(
+            f"config key 'model.name' is 'gru' (a recurrent PPO policy), but algo.name is {algo.name!r}"
+        )
+    if t.imitation is not None:
+        raise ValueError(
+            f"config key 'train.imitation' ({t.imitation!r}) is not supported with model.name='gru' "
+            "(the warm start fits single steps, not sequences); set train.imitation=null"
+        )
+    if t.collector != "single":
+        raise ValueError(
+            f"config key 'train.collector' must be 'single' with model.name='gru', got {t.collector!r}"
+        )
+    steps = t.frames_per_batch // t.num_envs  # each env's trajectory in a batch
+    if isinstance(algo, PPOSettings) and algo.minibatch_size % steps:
+        raise ValueError(
+            f"config key 'algo.minibatch_size' ({algo.minibatch_size}) must be a multiple of the "
+            f"{steps} steps per env of a batch (train.frames_per_batch / train.num_envs) with "
+            "model.name='gru': its minibatches are whole env trajectories"
+        )
+
+
 def _check_model(m: ModelSettings) -> None:
     check_at_least("model.hidden", m.hidden, 1)
-    if not isinstance(m, CNNSettings):
+    if isinstance(m, RecurrentSettings) and m.encoder != "cnn":
+        return
+    if not isinstance(m, (CNNSettings, RecurrentSettings)):
         return
     if not m.channels:
         fail("model.channels", "a non-empty list for cnn", m.channels)
@@ -253,6 +285,8 @@ def run_settings(cfg: Any) -> RunSettings:
     check_choice("model.name", model_name, MODEL_SCHEMAS)
     model = typed(MODEL_SCHEMAS[model_name], "model", model_node)
     _check_model(model)
+    if isinstance(model, RecurrentSettings):
+        _check_recurrent(model, train, algo)
     logger = _logger(config_node(cfg, "logger"))
     imitation = typed(ImitationSettings, "imitation", config_node(cfg, "imitation"))
     _check_imitation(imitation, train, algo, world)

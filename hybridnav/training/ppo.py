@@ -7,13 +7,16 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer, TensorSpec
+from torchrl.modules import set_recurrent_mode
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from hybridnav.config import ModelSettings, PPOSettings
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
 from hybridnav.models.mlp import MLP, MLPHead, fused_first_layers
+from hybridnav.models.recurrent import INIT_KEY, RecurrentNetworks
 from hybridnav.training.optim import check_finite, deferred_step, make_optimizer, raise_if_bad
 
 # ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
@@ -72,6 +75,34 @@ def set_state_values(critic: torch.nn.Module, batch: TensorDictBase) -> None:
     batch.set(("next", "state_value"), next_value)
 
 
+def set_recurrent_state_values(
+    critic: TensorDictModuleBase, state_keys: Sequence[str], batch: TensorDictBase
+) -> None:
+    """:func:`set_state_values` for a recurrent critic (``model=gru``) over a collector's batch (N, T).
+
+    The critic runs over each env's trajectory in recurrent mode, from the state stored at its first
+    step and from zero at every ``"is_init"``: the values of the states the collector carried. The next
+    value of step t is the value of step t + 1, except where the step ended an episode and at the
+    batch's last step: there the critic takes one step on the next observation from the state after
+    step t (``("next", <state key>)``), as the policy would have.
+    """
+    keys = ["observation", INIT_KEY, *state_keys]
+    with set_recurrent_mode(True):
+        value = critic(batch.select(*keys).copy()).get("state_value")  # (N, T, 1)
+    done = batch.get(("next", "done")).reshape(batch.shape)
+    fresh = done.clone()
+    fresh[..., -1] = True
+    next_value = torch.empty_like(value)
+    next_value[..., :-1, :] = value[..., 1:, :]
+    where = fresh.nonzero(as_tuple=True)
+    nxt = batch.get("next")[where]
+    step = nxt.select("observation", *state_keys).copy()
+    step.set(INIT_KEY, torch.zeros(*step.batch_size, 1, dtype=torch.bool, device=value.device))
+    next_value[where] = critic(step).get("state_value")
+    batch.set("state_value", value)
+    batch.set(("next", "state_value"), next_value)
+
+
 class PPO:
     """Clipped PPO on the paper's MLP actor and critic.
 
@@ -103,10 +134,21 @@ class PPO:
         self.device = device
         self.action_mask = action_mask
         self.actor_net = build_network(model, obs_shape, NUM_ACTIONS).to(device)
-        self.critic_net = build_network(model, obs_shape, 1).to(device)
-        if s.ortho_init:
-            orthogonal_init(self.actor_net, last_gain=0.01)
-            orthogonal_init(self.critic_net, last_gain=1.0)
+        # model=gru: one network holds the encoder, the cell and both heads (actor and critic share them)
+        self.recurrent = isinstance(self.actor_net, RecurrentNetworks)
+        if self.recurrent:
+            self.critic_net = self.actor_net
+            self.state_keys = self.actor_net.state_keys
+            if s.ortho_init:
+                orthogonal_init(self.actor_net.encoder, last_gain=2**0.5)
+                orthogonal_init(self.actor_net.actor_head, last_gain=0.01)
+                orthogonal_init(self.actor_net.critic_head, last_gain=1.0)
+        else:
+            self.critic_net = build_network(model, obs_shape, 1).to(device)
+            self.state_keys = ()
+            if s.ortho_init:
+                orthogonal_init(self.actor_net, last_gain=0.01)
+                orthogonal_init(self.critic_net, last_gain=1.0)
         self.policy = ppo_actor(self.actor_net, action_spec, action_mask)  # the collector's (sampling) policy
         self.critic = ppo_critic(self.critic_net)
         # GAE reads "state_value" and ("next", "state_value"), which update() writes (set_state_values:
@@ -146,13 +188,14 @@ class PPO:
         )
         self.minibatches = frames_per_batch // s.minibatch_size
         self._epoch: TensorDictBase | None = None  # one epoch's gathered minibatches, reused (_draw_epoch)
-        self.params = [*self.actor_net.parameters(), *self.critic_net.parameters()]
+        # each parameter once (model=gru: the actor and the critic are one network)
+        self.params = list({id(p): p for n in self.networks for p in n.parameters()}.values())
         self.optimizer = make_optimizer(s.optimizer, self.params, s.lr)
 
     @property
     def networks(self) -> tuple[torch.nn.Module, ...]:
-        """The trained networks (actor, critic)."""
-        return (self.actor_net, self.critic_net)
+        """The trained networks (actor, critic; the one shared network for ``model=gru``)."""
+        return (self.actor_net,) if self.recurrent else (self.actor_net, self.critic_net)
 
     def greedy(self):
         """Argmax-of-logits policy sharing the actor's weights (over allowed actions when masked)."""
@@ -166,37 +209,70 @@ class PPO:
         s = self.settings
         batch = batch.exclude("logits").copy()  # shallow: the caller's batch is left as it was
         batch.set(("next", "reward"), batch.get(("next", "reward")) * s.reward_scale)
-        dtype = self.actor_net.compute_dtype  # train.precision=bf16: the networks round their inputs to it
+        # train.precision=bf16: the networks round their inputs to it
+        dtype = getattr(self.actor_net, "compute_dtype", None)
         if dtype is not None:  # so round the observations once here (the same values autocast would use)
             batch.set("observation", batch.get("observation").to(dtype))  # and gather half the bytes
         with torch.no_grad():
-            set_state_values(self.critic_net, batch)
+            if self.recurrent:
+                set_recurrent_state_values(self.critic, self.state_keys, batch)
+            else:
+                set_state_values(self.critic_net, batch)
             self.advantage(batch)
+        if self.recurrent:
+            return self._update_recurrent(batch, train_actor)
         self.buffer.empty()
         self.buffer.extend(batch.select(*LOSS_KEYS, strict=False).reshape(-1))
+        m = self.minibatch_size
+
+        def minibatches():
+            for _ in range(s.epochs):
+                epoch = self._draw_epoch()
+                for i in range(self.minibatches):
+                    mb = epoch[i * m : (i + 1) * m]
+                    if self.fused:
+                        hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
+                        mb.update(dict(zip(HIDDEN_KEYS, hidden, strict=True)))
+                    yield mb
+
+        return self._optimise(minibatches(), train_actor)
+
+    def _update_recurrent(self, batch: TensorDictBase, train_actor: bool) -> dict[str, float]:
+        """``model=gru``: the minibatches are whole env trajectories, rows of the batch (N, T) drawn
+        without replacement, ``minibatch_size / T`` rows each; the loss replays each row in recurrent
+        mode from its stored first state (log-probs and values of the states the collector carried)."""
+        rows = batch.select(*LOSS_KEYS, INIT_KEY, *self.state_keys, strict=False)  # (N, T)
+        n, steps = rows.shape
+        per = self.minibatch_size // steps
+
+        def minibatches():
+            for _ in range(self.settings.epochs):
+                order = torch.randperm(n, device=rows.device)
+                for i in range(n // per):
+                    yield rows[order[i * per : (i + 1) * per]]
+
+        with set_recurrent_mode(True):
+            return self._optimise(minibatches(), train_actor)
+
+    def _optimise(self, minibatches: Any, train_actor: bool) -> dict[str, float]:
+        """The loss and one guarded optimizer step per minibatch; the mean loss terms and diagnostics."""
+        s = self.settings
         sums: dict[str, torch.Tensor] = {}
         flags: list[torch.Tensor] = []  # per-step finiteness, checked once after the update (no sync)
         stepped: dict[str, list[torch.Tensor]] = {}
         steps = 0
-        m = self.minibatch_size
-        for _ in range(s.epochs):
-            epoch = self._draw_epoch()
-            for i in range(self.minibatches):
-                mb = epoch[i * m : (i + 1) * m]
-                if self.fused:
-                    hidden = fused_first_layers((self.actor_net, self.critic_net), mb.get("observation"))
-                    mb.update(dict(zip(HIDDEN_KEYS, hidden, strict=True)))
-                out = self.loss(mb)
-                terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
-                step_terms = terms if train_actor else {"loss_critic": terms["loss_critic"]}
-                flags.append(deferred_step(self.optimizer, step_terms, self.params, s.max_grad_norm))
-                for k, v in step_terms.items():
-                    stepped.setdefault(k, []).append(v.detach())
-                for k in (*LOSS_TERMS, *DIAGNOSTICS):
-                    if k in out.keys():
-                        v = out[k].detach().float().mean()
-                        sums[k] = sums[k] + v if k in sums else v
-                steps += 1
+        for mb in minibatches:
+            out = self.loss(mb)
+            terms = {k: out[k] for k in LOSS_TERMS if k in out.keys()}
+            step_terms = terms if train_actor else {"loss_critic": terms["loss_critic"]}
+            flags.append(deferred_step(self.optimizer, step_terms, self.params, s.max_grad_norm))
+            for k, v in step_terms.items():
+                stepped.setdefault(k, []).append(v.detach())
+            for k in (*LOSS_TERMS, *DIAGNOSTICS):
+                if k in out.keys():
+                    v = out[k].detach().float().mean()
+                    sums[k] = sums[k] + v if k in sums else v
+            steps += 1
         raise_if_bad(flags, stepped)
         means = {k: v / steps for k, v in sums.items()}
         check_finite({k: v for k, v in means.items() if k in LOSS_TERMS}, [self.actor_net, self.critic_net])

@@ -19,11 +19,12 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import TransformedEnv
 
 from hybridnav.checkpoint import build_payload, config_differences, load_checkpoint, save_checkpoint
 from hybridnav.config import obs_shape
 from hybridnav.env import GridNavEnv
-from hybridnav.models import action_spec
+from hybridnav.models import RecurrentNetworks, action_spec
 from hybridnav.models.precision import full_precision
 from hybridnav.rendering import render_episode_image
 from hybridnav.rollout.policies import LearnedPolicy
@@ -125,6 +126,7 @@ def _make_collector(
     device: torch.device,
     worlds: Worlds | None = None,
     frames_left: int = -1,
+    transforms: Any = None,
 ):
     t = settings.train
     if t.collector == "distributed":  # frames_left: its workers stop after the run's last batch
@@ -132,16 +134,18 @@ def _make_collector(
             settings, policy, env_seed, device, frames_left, STOP_SIGNALS, worlds
         )
     if t.collector == "single":
-        env = GridNavEnv(
+        env: Any = GridNavEnv(
             replace(settings.world, seed=env_seed), num_envs=t.num_envs, device=device, worlds=worlds
         )
+        if transforms is not None:  # model=gru: "is_init" and the recurrent state, carried step to step
+            env = TransformedEnv(env, transforms)
         return Collector(
             env,
             policy,
             frames_per_batch=t.frames_per_batch,
             total_frames=-1,
             device=device,
-            auto_register_policy_transforms=False,  # the MLP policies need no env transforms
+            auto_register_policy_transforms=False,  # the recurrent policy's are passed in (transforms)
             track_traj_ids=False,  # episode stats come from EpisodeTracker
             return_same_td=True,  # no copy of every batch: the loop is done with it before the next one
         )
@@ -327,7 +331,11 @@ class _Run:
             run_log.scalars({"time/imitation_seconds": time.perf_counter() - tick}, 0)
         # Create the collector (training worlds seeded `seed`, eval worlds `seed + eval_seed_offset`)
         frames_left = self.total_frames - self.progress.frames
-        self.collector = _make_collector(s, self.algo.policy, env_seed, device, self.worlds, frames_left)
+        net = self.algo.networks[0]
+        transforms = net.env_transforms() if isinstance(net, RecurrentNetworks) else None
+        self.collector = _make_collector(
+            s, self.algo.policy, env_seed, device, self.worlds, frames_left, transforms
+        )
         if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
             run_state.restore(resume, self.collector, self.tracker)
             run_state.restore_rng(resume["rng"], device)
