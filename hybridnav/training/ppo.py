@@ -16,7 +16,7 @@ from torchrl.objectives.value import GAE
 from hybridnav.config import ModelSettings, PPOSettings
 from hybridnav.models import NUM_ACTIONS, build_network, greedy_policy, ppo_actor, ppo_critic
 from hybridnav.models.mlp import MLP, MLPHead, fused_first_layers
-from hybridnav.models.recurrent import INIT_KEY, RecurrentNetworks
+from hybridnav.models.recurrent import INIT_KEY, MEMORY_KEY, RecurrentNetworks
 from hybridnav.training.optim import check_finite, deferred_step, make_optimizer, raise_if_bad
 
 # ClipPPOLoss output keys -> logged names (loss/* are the terms summed into the objective).
@@ -160,6 +160,11 @@ class PPO:
         if self.fused:
             loss_actor = ppo_actor(MLPHead(self.actor_net), action_spec, action_mask, in_key=HIDDEN_KEYS[0])
             loss_critic = ppo_critic(MLPHead(self.critic_net), in_key=HIDDEN_KEYS[1])
+        elif self.recurrent:  # model=gru: the trunk runs once per minibatch (_update_recurrent), then the
+            # heads read its "memory": one pass of the cell forward and back for both losses
+            self.trunk = self.actor_net.trunk()
+            loss_actor = ppo_actor(self.actor_net.actor_head, action_spec, action_mask, in_key=MEMORY_KEY)
+            loss_critic = ppo_critic(self.actor_net.critic_head, in_key=MEMORY_KEY)
         else:
             loss_actor, loss_critic = self.policy, self.critic
         self.loss = ClipPPOLoss(
@@ -240,7 +245,8 @@ class PPO:
     def _update_recurrent(self, batch: TensorDictBase, train_actor: bool) -> dict[str, float]:
         """``model=gru``: the minibatches are whole env trajectories, rows of the batch (N, T) drawn
         without replacement, ``minibatch_size / T`` rows each; the loss replays each row in recurrent
-        mode from its stored first state (log-probs and values of the states the collector carried)."""
+        mode from its stored first state (the states the collector carried), once per minibatch; the
+        loss's actor and critic heads read its output."""
         rows = batch.select(*LOSS_KEYS, INIT_KEY, *self.state_keys, strict=False)  # (N, T)
         n, steps = rows.shape
         per = self.minibatch_size // steps
@@ -249,10 +255,11 @@ class PPO:
             for _ in range(self.settings.epochs):
                 order = torch.randperm(n, device=rows.device)
                 for i in range(n // per):
-                    yield rows[order[i * per : (i + 1) * per]]
+                    mb = rows[order[i * per : (i + 1) * per]]
+                    with set_recurrent_mode(True):
+                        yield self.trunk(mb)  # writes "memory" (per, T, memory)
 
-        with set_recurrent_mode(True):
-            return self._optimise(minibatches(), train_actor)
+        return self._optimise(minibatches(), train_actor)
 
     def _optimise(self, minibatches: Any, train_actor: bool) -> dict[str, float]:
         """The loss and one guarded optimizer step per minibatch; the mean loss terms and diagnostics."""
