@@ -167,7 +167,10 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[T
     The policy reads ``"observation"`` (N, 2*N_t, S, S) and writes ``"action"`` (N,) int64: the argmax
     of the logits (PPO) or of the Q-values (DQN). A checkpoint trained with ``env.action_mask`` other
     than ``none`` gives the masked argmax, which also reads ``"action_mask"`` (N, 5) bool (the env must
-    run with the same ``env.action_mask``). It is in eval mode, on ``device``.
+    run with the same ``env.action_mask``). It is in eval mode, on ``device``. A recurrent checkpoint
+    (``model=gru``) also reads its recurrent state and ``"is_init"`` and writes the next state under
+    ``("next", <state key>)`` (:mod:`hybridnav.models.recurrent`): carry them from step to step, as
+    :class:`~hybridnav.rollout.policies.LearnedPolicy` does.
     """
     payload = load_checkpoint(path)
     net = network_from_checkpoint(payload, path).to(device).eval()
