@@ -1,7 +1,15 @@
-"""Shared helpers: compose the real Hydra config tree and build hand-made worlds."""
+"""Shared helpers: compose the real Hydra config tree, build hand-made worlds, train tiny runs and run the
+command-line apps in process."""
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import io
+import logging
+import os
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -24,6 +32,24 @@ TINY_RUN = [
     "train.num_threads=1",
     "train.progress=lines",
 ]
+#: TINY_RUN for three batches (768 frames): logs and a checkpoint every batch, evaluations at 512 and 768
+TINY_TRAIN = [
+    *TINY_RUN,
+    "train.total_frames=768",
+    "train.eval_every=512",
+    "train.eval_episodes=4",
+    "train.checkpoint_every=256",
+    "train.log_every=256",
+]
+#: PPO on TINY_RUN's batches: two minibatches per epoch
+PPO_TINY = ["algo.minibatch_size=128"]
+#: DQN on TINY_RUN's batches: learning starts after the first batch
+DQN_TINY = [
+    "algo.batch_size=32",
+    "algo.learning_starts=256",
+    "algo.buffer_size=1024",
+    "algo.updates_per_batch=2",
+]
 
 
 def compose_cfg(*overrides: str, config_name: str = "config"):
@@ -40,6 +66,75 @@ def compose_eval(*overrides: str):
 
 def settings(*overrides: str):
     return world_settings(compose_cfg(*overrides))
+
+
+def small_train(run: Path, *overrides: str):
+    """What ``python train.py *TINY_TRAIN *overrides hydra.run.dir=run`` trains, in this process (the library
+    path; each CLI's own contract has its subprocess tests). Returns the ``TrainResult``."""
+    from hybridnav.training import train
+
+    return train(compose_cfg(*TINY_TRAIN, *overrides), run)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> Path:
+    """One run dir of :func:`small_train` with ``PPO_TINY`` (768 frames) for every test that needs a trained
+    checkpoint to read, evaluate or resume from: read it, resume it into another dir, copy it before
+    changing it."""
+    run = tmp_path_factory.mktemp("tiny_run")
+    small_train(run, *PPO_TINY)
+    return run
+
+
+@dataclass(frozen=True)
+class AppRun:
+    """The exit status and the output of a command-line app, as ``subprocess.CompletedProcess`` has them."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+APPS = {"train.py": "hybridnav.apps.train", "eval.py": "hybridnav.apps.eval"}
+
+
+def run_app(script: str, *args: str, env: dict[str, str] | None = None) -> AppRun:
+    """``python script *args`` (``train.py`` or ``eval.py``) in this process: the script's ``main()``, that is
+    Hydra's command line, the app, its error handling and exit status, with ``sys.argv`` and ``env`` set and
+    stdout / stderr captured; Hydra's logging set-up is undone afterwards. Only the interpreter start-up is
+    skipped (each CLI keeps a few subprocess tests of that). An exception that would end the real command
+    with a traceback propagates."""
+    main = importlib.import_module(APPS[script]).main
+    out, err = io.StringIO(), io.StringIO()
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    saved_env = {key: os.environ.get(key) for key in env or {}}
+    argv = sys.argv
+    code: int | str | None = 0
+    try:
+        os.environ.update(env or {})
+        sys.argv = [script, *args]
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main()
+            except SystemExit as exit_:
+                code = exit_.code
+    finally:
+        sys.argv = argv
+        for handler in root.handlers:
+            if handler not in handlers:
+                handler.close()
+        root.handlers[:] = handlers
+        root.setLevel(level)
+        for key, value in saved_env.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    if isinstance(code, str):  # sys.exit("message"): the message on stderr, status 1
+        err.write(code + "\n")
+        code = 1
+    return AppRun(code or 0, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture

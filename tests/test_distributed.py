@@ -18,26 +18,16 @@ from hybridnav.checkpoint import load_checkpoint
 from hybridnav.training import train
 from hybridnav.training.config import run_settings
 
-from conftest import compose_cfg
+from conftest import PPO_TINY, TINY_TRAIN, compose_cfg, run_app
 
 ROOT = Path(__file__).resolve().parents[1]
-# Three batches of 256 frames from two workers of 8 envs each, on 10x10 maps.
+# TINY_TRAIN's three batches of 256 frames from two workers of 8 envs each, on 10x10 maps.
 TINY = [
-    "map.height=10",
-    "map.width=10",
-    "map.pool_size=8",
-    "map.pool_reuse=4",
-    "train.total_frames=768",
+    *TINY_TRAIN,
+    *PPO_TINY,
     "train.num_envs=8",
-    "train.frames_per_batch=256",
     "train.eval_every=0",
-    "train.eval_episodes=4",
     "train.eval_image=false",
-    "train.checkpoint_every=256",
-    "train.num_threads=1",
-    "train.progress=lines",
-    "train.log_every=256",
-    "algo.minibatch_size=128",
     "train.collector=distributed",
     "train.num_workers=2",
 ]
@@ -84,21 +74,9 @@ def test_a_port_in_use_is_an_error_before_any_world(tmp_path):
         taken.bind(("localhost", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "train.py",
-                *TINY,
-                f"train.distributed_port={port}",
-                f"hydra.run.dir={tmp_path}",
-            ],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+        app = run_app("train.py", *TINY, f"train.distributed_port={port}", f"hydra.run.dir={tmp_path}")
+    assert app.returncode == 2, app.stderr[-2000:]
+    lines = [line for line in app.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: config key 'train.distributed_port'"), lines
     assert not (tmp_path / "checkpoints").exists()
 

@@ -1,31 +1,24 @@
-"""``train.py -m hydra/sweeper=ppo_optuna``: real Optuna trials through Hydra on train.py's returned score."""
+"""``train.py -m hydra/sweeper=ppo_optuna``: real Optuna trials through Hydra on train.py's returned score
+(train.py's app in this process)."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
 from hybridnav.checkpoint import load_checkpoint
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import TINY_RUN, run_app
+
 # Two batches on a 10x10 map per trial, one greedy evaluation at the end: a few seconds a trial.
 TINY = [
-    "map.height=10",
-    "map.width=10",
-    "map.pool_size=8",
+    *TINY_RUN,
     "train.total_frames=256",
-    "train.num_envs=16",
     "train.frames_per_batch=128",
     "train.eval_every=0",
     "train.eval_episodes=4",
     "train.eval_image=false",
     "train.checkpoint_every=0",
-    "train.num_threads=1",
-    "train.progress=lines",
     "algo.minibatch_size=64",
 ]
 SPACE = {"algo.lr": (1.0e-5, 1.0e-3), "algo.entropy_coef": (1.0e-4, 5.0e-2), "algo.gamma": (0.95, 0.999)}
@@ -34,22 +27,15 @@ SPACE = {"algo.lr": (1.0e-5, 1.0e-3), "algo.entropy_coef": (1.0e-4, 5.0e-2), "al
 def test_optuna_sweeper_runs_two_trials_and_reports_the_best_returned_score(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
     sweep = tmp_path / "sweep"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "train.py",
-            "-m",
-            "hydra/sweeper=ppo_optuna",
-            "hydra.sweeper.n_trials=2",
-            *TINY,
-            f"hydra.sweep.dir={sweep}",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    app = run_app(
+        "train.py",
+        "-m",
+        "hydra/sweeper=ppo_optuna",
+        "hydra.sweeper.n_trials=2",
+        *TINY,
+        f"hydra.sweep.dir={sweep}",
     )
-    assert proc.returncode == 0, f"sweep failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert app.returncode == 0, f"sweep failed:\n{app.stdout[-3000:]}\n{app.stderr[-3000:]}"
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and (p / ".hydra").is_dir())
     assert len(jobs) == 2
     scores, trials = [], []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
@@ -17,32 +18,18 @@ from hybridnav.checkpoint import load_checkpoint, load_policy
 from hybridnav.evaluation import evaluate
 from hybridnav.training import train
 
-from conftest import compose_cfg, compose_eval
+from conftest import (
+    DQN_TINY,
+    PPO_TINY,
+    TINY_TRAIN,
+    AppRun,
+    compose_cfg,
+    compose_eval,
+    run_app,
+    small_train,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
-# A few tiny batches on a 10x10 map: every code path, seconds per run.
-TINY = [
-    "map.height=10",
-    "map.width=10",
-    "map.pool_size=8",
-    "map.pool_reuse=4",
-    "train.total_frames=768",
-    "train.num_envs=16",
-    "train.frames_per_batch=256",
-    "train.eval_every=512",
-    "train.eval_episodes=4",
-    "train.checkpoint_every=256",
-    "train.num_threads=1",
-    "train.progress=lines",
-    "train.log_every=256",
-]
-PPO_TINY = ["algo.minibatch_size=128"]
-DQN_TINY = [
-    "algo.batch_size=32",
-    "algo.learning_starts=256",
-    "algo.buffer_size=1024",
-    "algo.updates_per_batch=2",
-]
 TRAIN_TAGS = {"train/success_rate", "train/collision_rate", "train/episode_reward", "train/episode_length"}
 ALWAYS_TAGS = {"train/fps", "eval/success_rate", "eval/collision_rate"}
 
@@ -58,19 +45,13 @@ def run_train(*overrides: str, timeout: float = 240) -> subprocess.CompletedProc
     return proc
 
 
-def train_here(run: Path, *overrides: str) -> None:
-    """What ``python train.py *overrides hydra.run.dir=run`` runs, in this process (the library path; the
-    CLI's own contract has its subprocess tests)."""
-    train(compose_cfg(*overrides), run)
-
-
 def scalar_tags(run_dir: Path) -> dict[str, list]:
     ea = EventAccumulator(str(run_dir))
     ea.Reload()
     return {tag: ea.Scalars(tag) for tag in ea.Tags()["scalars"]}
 
 
-def check_ok(proc: subprocess.CompletedProcess) -> None:
+def check_ok(proc: subprocess.CompletedProcess | AppRun) -> None:
     assert proc.returncode == 0, f"train.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
 
 
@@ -87,9 +68,9 @@ def test_training_logs_and_checkpoints(tmp_path, algo, extra, loss_tags, cli):
     (the CLI writes into Hydra's run dir), the others through the same library call in process."""
     run = tmp_path / "run"
     if cli:
-        check_ok(run_train(f"algo={algo}", *TINY, *extra, f"hydra.run.dir={run}"))
+        check_ok(run_train(f"algo={algo}", *TINY_TRAIN, *extra, f"hydra.run.dir={run}"))
     else:
-        train_here(run, f"algo={algo}", *TINY, *extra)
+        small_train(run, f"algo={algo}", *extra)
     tags = scalar_tags(run)
     missing = (TRAIN_TAGS | ALWAYS_TAGS | loss_tags) - set(tags)
     assert not missing, f"missing TensorBoard scalars {missing}; have {sorted(tags)}"
@@ -114,7 +95,7 @@ def test_training_logs_and_checkpoints(tmp_path, algo, extra, loss_tags, cli):
 
 def test_dynamic_env_without_guidance(tmp_path):
     run = tmp_path / "run"
-    train_here(run, "env=dynamic", "guidance=off", *TINY, *PPO_TINY, "env.dynamic_density=0.03")
+    small_train(run, "env=dynamic", "guidance=off", *PPO_TINY, "env.dynamic_density=0.03")
     cfg = load_checkpoint(run / "checkpoints" / "last.pt")["config"]
     assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False, "replan": False}
     assert cfg["env"]["dynamic_density"] == 0.03
@@ -123,7 +104,7 @@ def test_dynamic_env_without_guidance(tmp_path):
 
 def test_multi_process_collector(tmp_path):
     run = tmp_path / "run"
-    train_here(run, *TINY, *PPO_TINY, "train.collector=multi", "train.num_workers=2", "train.num_envs=8")
+    small_train(run, *PPO_TINY, "train.collector=multi", "train.num_workers=2", "train.num_envs=8")
     assert load_checkpoint(run / "checkpoints" / "last.pt")["frames"] == 768
 
 
@@ -132,7 +113,7 @@ def test_in_training_evaluation_scores_what_eval_py_scores(tmp_path):
     what eval.py reports for last.pt on the same worlds (eval.seed = seed + train.eval_seed_offset)."""
     episodes = 12
     run = tmp_path / "run"
-    cfg = compose_cfg(*TINY, *PPO_TINY, f"train.eval_episodes={episodes}", "env.dynamic_density=0.05")
+    cfg = compose_cfg(*TINY_TRAIN, *PPO_TINY, f"train.eval_episodes={episodes}", "env.dynamic_density=0.05")
     result = train(cfg, run)
     tags = scalar_tags(run)
     logged = {k: tags[f"eval/{k}"][-1].value for k in ("success_rate", "collision_rate", "episode_reward")}
@@ -164,15 +145,16 @@ def _job_dirs(sweep: Path) -> list[Path]:
 
 def test_multirun_over_densities_gives_one_readable_dir_per_job(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run_train(
+    app = run_app(
+        "train.py",
         "-m",
         "map.static_density=0.1,0.2",
-        *TINY,
+        *TINY_TRAIN,
         *PPO_TINY,
         "train.total_frames=256",
         f"hydra.sweep.dir={sweep}",
     )
-    check_ok(proc)
+    check_ok(app)
     jobs = _job_dirs(sweep)
     assert len(jobs) == 2
     assert jobs[0].name.startswith("0_") and "map.static_density=0.1" in jobs[0].name
@@ -185,29 +167,29 @@ def test_multirun_over_densities_gives_one_readable_dir_per_job(tmp_path):
 def test_multirun_with_joblib_launcher(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
     sweep = tmp_path / "sweep"
-    proc = run_train(
+    app = run_app(
+        "train.py",
         "-m",
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2",
         "seed=1,2",
-        *TINY,
+        *TINY_TRAIN,
         *PPO_TINY,
         "train.total_frames=256",
         f"hydra.sweep.dir={sweep}",
     )
-    check_ok(proc)
+    check_ok(app)
     jobs = _job_dirs(sweep)
     assert len(jobs) == 2
     seeds = sorted(load_checkpoint(j / "checkpoints" / "last.pt")["config"]["seed"] for j in jobs)
     assert seeds == [1, 2]
 
 
-def test_resume_continues_the_frame_counter(tmp_path):
-    first, second = tmp_path / "first", tmp_path / "second"
-    train_here(first, *TINY, *PPO_TINY)
-    ckpt = first / "checkpoints" / "last.pt"
+def test_resume_continues_the_frame_counter(tmp_path, tiny_run):
+    second = tmp_path / "second"
+    ckpt = tiny_run / "checkpoints" / "last.pt"
     before = load_checkpoint(ckpt)
-    train_here(second, *TINY, *PPO_TINY, "train.total_frames=1280", f"train.resume={ckpt}")
+    small_train(second, *PPO_TINY, "train.total_frames=1280", f"train.resume={ckpt}")
     after = load_checkpoint(second / "checkpoints" / "last.pt")
     assert (before["frames"], after["frames"]) == (768, 1280)
     assert after["batches"] == 5
@@ -223,39 +205,45 @@ def test_resume_continues_the_frame_counter(tmp_path):
     load_policy(second / "checkpoints" / "best.pt")
 
 
-def test_resume_with_a_different_model_or_fov_is_refused(tmp_path):
-    # in process (same code path as the CLI, without three interpreter start-ups)
-    from hydra import compose, initialize_config_dir
-
-    from hybridnav.training import train
+def test_resume_with_a_different_model_or_fov_is_refused(tmp_path, tiny_run):
+    ckpt = tiny_run / "checkpoints" / "last.pt"
 
     def cfg(*extra):
-        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-            return compose("config", overrides=[*TINY, *PPO_TINY, "train.total_frames=256", *extra])
+        return compose_cfg(*TINY_TRAIN, *PPO_TINY, "train.total_frames=1024", f"train.resume={ckpt}", *extra)
 
-    train(cfg(), tmp_path / "first")
-    ckpt = tmp_path / "first" / "checkpoints" / "last.pt"
     with pytest.raises(ValueError, match=r"model differs.*model\.hidden=128 \(now 64\)") as err:
-        train(cfg("model.hidden=64", f"train.resume={ckpt}"), tmp_path / "b")
+        train(cfg("model.hidden=64"), tmp_path / "b")
     assert str(ckpt) in str(err.value)
     with pytest.raises(ValueError, match="observation shape is \\[6, 15, 15\\].*\\[6, 7, 7\\]"):
-        train(cfg("fov.size=7", f"train.resume={ckpt}"), tmp_path / "c")
+        train(cfg("fov.size=7"), tmp_path / "c")
     with pytest.raises(ValueError, match="env.dynamic_density"):
-        train(cfg("env.dynamic_density=0.05", f"train.resume={ckpt}"), tmp_path / "d")
+        train(cfg("env.dynamic_density=0.05"), tmp_path / "d")
     assert not any((tmp_path / d).exists() for d in "bcd")
 
 
 def test_bad_cli_values_fail_before_training(tmp_path):
-    proc = run_train(*TINY, "train.total_frames=100", f"hydra.run.dir={tmp_path / 'r'}")
+    """A value the config validation refuses: one line naming the key and exit 2 from the real command,
+    nothing written; with HYDRA_FULL_ERROR=1 the error itself (a traceback from the real command)."""
+    proc = run_train(*TINY_TRAIN, "train.total_frames=100", f"hydra.run.dir={tmp_path / 'r'}")
     assert proc.returncode == 2 and "train.total_frames" in proc.stderr and "below one batch" in proc.stderr
     assert "Traceback" not in proc.stderr and "error: config key 'train.total_frames'" in proc.stderr
-    env = {**os.environ, "HYDRA_FULL_ERROR": "1"}  # the full trace on request
-    full = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "fov.size=4", f"hydra.run.dir={tmp_path / 'f'}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env,
-    )  # fmt: skip
-    assert full.returncode != 0 and "Traceback" in full.stderr and "fov.size" in full.stderr
     assert not (tmp_path / "r" / "checkpoints").exists()
+    with pytest.raises(ValueError, match="fov.size"):  # the full trace on request
+        run_app("train.py", "fov.size=4", f"hydra.run.dir={tmp_path / 'f'}", env={"HYDRA_FULL_ERROR": "1"})
+    assert not (tmp_path / "f" / "checkpoints").exists()
+
+
+class SignalOnLogLine(logging.Handler):
+    """Sends ``sig`` to this process when the training loop logs the line that starts with ``prefix``."""
+
+    def __init__(self, sig: int, prefix: str) -> None:
+        super().__init__()
+        self.sig, self.prefix, self.sent = sig, prefix, False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not self.sent and record.getMessage().startswith(self.prefix):
+            self.sent = True
+            os.kill(os.getpid(), self.sig)
 
 
 @pytest.mark.parametrize(
@@ -263,34 +251,26 @@ def test_bad_cli_values_fail_before_training(tmp_path):
 )
 def test_a_stop_signal_writes_a_loadable_checkpoint(tmp_path, sig, code):
     """Ctrl-C, a scheduler's SIGTERM and Slurm's pre-timeout SIGUSR2 each end the run after the batch
-    with a final, loadable last.pt and the conventional exit status."""
+    with a final, loadable last.pt and the conventional exit status (train.py's app in this process; the
+    signal arrives while the loop logs its first batch)."""
     run = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "train.py",
-        *TINY,
-        *PPO_TINY,
-        "train.total_frames=100000000",
-        f"hydra.run.dir={run}",
-    ]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
+    total = 256 * 8
+    trigger = SignalOnLogLine(sig, "frames 256/")
+    logger = logging.getLogger("hybridnav.train")
+    previous = signal.signal(sig, signal.SIG_IGN)  # unhandled by the trainer, the run would go on to the end
+    logger.addHandler(trigger)
     try:
-        deadline = time.monotonic() + 120
-        for line in proc.stdout:  # wait until the loop runs (signal handlers are installed)
-            lines.append(line)
-            if "frames 256/" in line or time.monotonic() > deadline:
-                break
-        proc.send_signal(sig)
-        rest, _ = proc.communicate(timeout=120)
+        overrides = [*TINY_TRAIN, *PPO_TINY, f"train.total_frames={total}", f"hydra.run.dir={run}"]
+        app = run_app("train.py", *overrides)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-    out = "".join(lines) + rest
-    assert proc.returncode == code, out[-3000:]
+        logger.removeHandler(trigger)
+        signal.signal(sig, previous)
+    out = app.stdout + app.stderr
+    assert trigger.sent
+    assert app.returncode == code, out[-3000:]
     assert signal.Signals(sig).name in out
     ck = load_checkpoint(run / "checkpoints" / "last.pt")
-    assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
+    assert 256 <= ck["frames"] < total and ck["frames"] % 256 == 0
     load_policy(run / "checkpoints" / "last.pt")
     assert not [p for p in os.listdir(run / "checkpoints") if p.endswith(".tmp")]
 
@@ -320,7 +300,7 @@ def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
     cmd = [
         sys.executable,
         "train.py",
-        *TINY,
+        *TINY_TRAIN,
         *PPO_TINY,
         "train.collector=multi",
         "train.num_workers=2",

@@ -6,8 +6,6 @@ import dataclasses
 import importlib.util
 import inspect
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -30,7 +28,7 @@ from hybridnav.config import (
 from hybridnav.training import DivergedError, run_settings, train
 from hybridnav.training.episode_stats import EpisodeTracker
 
-from conftest import TINY_RUN, compose_cfg
+from conftest import TINY_RUN, compose_cfg, run_app
 
 CONF = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
 ROOT = Path(CONF).parent
@@ -152,12 +150,6 @@ def test_imitation_uses_the_schema_settings():
     assert imitation.ImitationSettings is config.ImitationSettings
 
 
-def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=300, env=env
-    )
-
-
 @pytest.mark.parametrize(
     "args, line",
     [
@@ -173,7 +165,7 @@ def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
 def test_cli_bad_config_is_one_line_and_exit_2(tmp_path, args, line):
     if "logger=wandb" in args and importlib.util.find_spec("wandb") is not None:
         pytest.skip("wandb is installed")
-    proc = run_cli(*args, f"hydra.run.dir={tmp_path / 'run'}")
+    proc = run_app("train.py", *args, f"hydra.run.dir={tmp_path / 'run'}")
     lines = [x for x in proc.stderr.splitlines() if x.strip()]
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert (
@@ -185,8 +177,16 @@ def test_cli_bad_config_is_one_line_and_exit_2(tmp_path, args, line):
 
 
 def test_cli_full_error_shows_hydras_trace(tmp_path):
-    proc = run_cli("fov.size=abc", f"hydra.run.dir={tmp_path}", env={**os.environ, "HYDRA_FULL_ERROR": "1"})
-    assert proc.returncode == 1 and "Traceback" in proc.stderr and "ConfigCompositionException" in proc.stderr
+    """With HYDRA_FULL_ERROR=1 the composition error itself propagates (the real command prints its
+    traceback and exits 1)."""
+    with pytest.raises(ConfigCompositionException, match="fov.size"):
+        run_app("train.py", "fov.size=abc", f"hydra.run.dir={tmp_path}", env={"HYDRA_FULL_ERROR": "1"})
+
+
+def test_cli_help_lists_the_config_groups():
+    app = run_app("train.py", "--help")
+    assert app.returncode == 0
+    assert "train is powered by Hydra" in app.stdout and "algo: dqn, ppo, ppo_paper" in app.stdout
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
@@ -251,11 +251,10 @@ def test_job_dirnames_are_readable_and_safe():
     assert len(a) == MAX_NAME and a != b and a.startswith("2_x=111")
 
 
-def test_resume_needs_a_larger_budget(tmp_path):
-    train(compose_cfg(*TINY, "train.total_frames=256"), tmp_path / "a")
-    ckpt = tmp_path / "a" / "checkpoints" / "last.pt"
-    with pytest.raises(ValueError, match="train.total_frames.*not above the 256 frames"):
-        train(compose_cfg(*TINY, "train.total_frames=256", f"train.resume={ckpt}"), tmp_path / "b")
+def test_resume_needs_a_larger_budget(tmp_path, tiny_run):
+    ckpt = tiny_run / "checkpoints" / "last.pt"  # 768 frames
+    with pytest.raises(ValueError, match="train.total_frames.*not above the 768 frames"):
+        train(compose_cfg(*TINY, "train.total_frames=768", f"train.resume={ckpt}"), tmp_path / "b")
     assert not (tmp_path / "b").exists()
 
 
