@@ -15,9 +15,8 @@ from hybridnav.evaluation import evaluate
 from hybridnav.evaluation.report import main as report_main
 from hybridnav.evaluation.settings import merge_env_config
 from hybridnav.rollout.metrics import read_episodes_csv
-from hybridnav.training import train
 
-from conftest import compose_cfg, compose_eval
+from conftest import compose_eval, run_app
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_MAP = ("map.height=10", "map.width=10")
@@ -29,27 +28,11 @@ def run_cli(script: str, *args: str) -> subprocess.CompletedProcess:
     )
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> Path:
-    """A tiny PPO checkpoint, trained in process (two updates on 10 x 10 maps; train.py's own contract
-    is tested in test_train.py)."""
-    run_dir = tmp_path_factory.mktemp("train")
-    overrides = [
-        "train.total_frames=512",
-        "train.num_envs=8",
-        "train.frames_per_batch=256",
-        "train.eval_episodes=4",
-        "train.eval_every=0",
-        "train.checkpoint_every=0",
-        "train.progress=lines",
-        "algo.minibatch_size=64",
-        "map.pool_size=16",
-        *TINY_MAP,
-    ]
-    train(compose_cfg(*overrides), run_dir)
-    path = run_dir / "checkpoints" / "last.pt"
-    assert path.is_file()
-    return path
+@pytest.fixture
+def checkpoint(tiny_run) -> Path:
+    """The session's tiny PPO checkpoint (three batches on 10 x 10 maps, trained in process; train.py's own
+    contract is tested in test_train.py). Read only."""
+    return tiny_run / "checkpoints" / "last.pt"
 
 
 def test_cli_evaluates_a_trained_checkpoint_on_another_map_size(checkpoint, tmp_path):
@@ -69,7 +52,7 @@ def test_cli_evaluates_a_trained_checkpoint_on_another_map_size(checkpoint, tmp_
     result = json.loads((out / "eval.json").read_text())
     assert result["policy"] == "ppo" and result["episodes"] == 6 and result["actions"] == "greedy"
     assert sum(o["count"] for o in result["outcomes"].values()) == 6
-    assert result["trained"]["algo"] == "ppo" and result["trained"]["frames"] >= 512
+    assert result["trained"]["algo"] == "ppo" and result["trained"]["frames"] == 768
     cfg = result["config"]
     # The overridden keys win; the rest of the env config is the checkpoint's.
     assert (cfg["map"]["height"], cfg["map"]["width"]) == (12, 14)
@@ -81,7 +64,7 @@ def test_cli_evaluates_a_trained_checkpoint_on_another_map_size(checkpoint, tmp_
 
 def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run_cli(
+    proc = run_app(
         "eval.py",
         "-m",
         "policy=astar,astar_replan,random",
@@ -114,10 +97,11 @@ def test_cli_multirun_compares_policies_on_the_same_episodes_and_reports(tmp_pat
 
 
 def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
-    proc = run_cli("eval.py", "policy=ppo", f"hydra.run.dir={tmp_path / 'x'}")
+    proc = run_app("eval.py", "policy=ppo", f"hydra.run.dir={tmp_path / 'x'}")
     assert proc.returncode == 2
     assert "checkpoint=PATH" in proc.stderr and "policy=ppo" in proc.stderr
-    # a file that is not a checkpoint: one line naming it, no traceback, no weights_only=False advice
+    # a file that is not a checkpoint, from the real command: one line naming it, no traceback, no
+    # weights_only=False advice
     proc = run_cli("eval.py", "policy=ppo", "checkpoint=README.md", f"hydra.run.dir={tmp_path / 'y'}")
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
@@ -138,7 +122,7 @@ def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
     ids=["unknown-policy", "wrong-type"],
 )
 def test_cli_config_that_does_not_compose_is_one_line_and_exit_2(tmp_path, args, line):
-    proc = run_cli("eval.py", *args, f"hydra.run.dir={tmp_path / 'x'}")
+    proc = run_app("eval.py", *args, f"hydra.run.dir={tmp_path / 'x'}")
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert [x for x in proc.stderr.splitlines() if x.strip()] == [line]
     assert not (tmp_path / "x").exists()

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,7 +12,7 @@ from hybridnav.evaluation.report import load_results, swept_key
 from hybridnav.evaluation.report import main as report_main
 from hybridnav.training.sweep import swept_keys
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import run_app
 
 
 def test_swept_keys_are_the_sweep_overrides_of_the_command_line_and_the_sweeper_params():
@@ -28,25 +26,19 @@ def test_swept_keys_are_the_sweep_overrides_of_the_command_line_and_the_sweeper_
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory) -> Path:
-    """A real multirun of eval.py: two policies x two densities on 10 x 10 maps, 6 episodes each."""
+    """A real multirun of eval.py (its app in this process): two policies x two densities on 10 x 10 maps,
+    6 episodes each."""
     out = tmp_path_factory.mktemp("sweep") / "density"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "eval.py",
-            "-m",
-            "policy=astar,astar_replan",
-            "env.dynamic_density=0.02,0.08",
-            "map.height=10",
-            "map.width=10",
-            "eval.episodes=6",
-            "eval.progress=false",
-            f"hydra.sweep.dir={out}",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    proc = run_app(
+        "eval.py",
+        "-m",
+        "policy=astar,astar_replan",
+        "env.dynamic_density=0.02,0.08",
+        "map.height=10",
+        "map.width=10",
+        "eval.episodes=6",
+        "eval.progress=false",
+        f"hydra.sweep.dir={out}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out

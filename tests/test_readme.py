@@ -4,11 +4,10 @@ commands are the ones CI runs."""
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from conftest import ROOT
 
@@ -32,36 +31,32 @@ def fenced(text: str, lang: str) -> list[str]:
     return re.findall(rf"^```{lang}\n(.*?)^```", text, re.M | re.S)
 
 
-def test_quick_start_runs_as_written(tmp_path):
+def test_quick_start_runs_as_written(tmp_path, monkeypatch):
     blocks = fenced(section(README.read_text(), "Quick start"), "python")
     assert len(blocks) == 1, "one python block under 'Quick start'"
     code = blocks[0]
     assert "/path/to" not in code
-    # The block runs unchanged in a fresh interpreter, outside the repository; then its comments are checked.
-    check = """
-import json
-print("RESULT " + json.dumps({
-    "batch": list(env.batch_size),
-    "obs": list(td_obs_shape),
-    "done_keys": [[str(out["next", k].dtype), list(out["next", k].shape)] for k in ("success", "collision")],
-    "small_batch": list(small.batch_size),
-    "small_obs": list(small.reset()["observation"].shape),
-}))
-"""
+    # The block runs unchanged (in this process, from a working directory outside the repository); then
+    # its comments are checked against what it made.
     script = code.replace("td = env.reset()", "td = env.reset(); td_obs_shape = td['observation'].shape", 1)
     assert script != code, "the quick start resets the env as 'td = env.reset()'"
-    proc = subprocess.run(
-        [sys.executable, "-c", script + check], cwd=tmp_path, capture_output=True, text=True, timeout=300
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    import json
-
-    res = json.loads(next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))[7:])
-    n = res["batch"][0]
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {"__name__": "__main__"}
+    try:
+        exec(compile(script, str(README), "exec"), ns)
+        env, out, small = ns["env"], ns["out"], ns["small"]
+        n = env.batch_size[0]
+        small_obs = list(small.reset()["observation"].shape)
+    finally:
+        for name in ("env", "small"):
+            if name in ns:
+                ns[name].close()
     assert f"num_envs={n}" in code and f"batch_size [{n}]" in code  # what the comments say
-    assert res["obs"] == [n, 6, 15, 15] and f'td["observation"]: ({n}, 6, 15, 15)' in code
-    assert res["done_keys"] == [["torch.bool", [n, 1]]] * 2 and f"# bool ({n}, 1)" in code
-    assert res["small_batch"] == [8] and res["small_obs"] == [8, 6, 15, 15]
+    assert list(ns["td_obs_shape"]) == [n, 6, 15, 15] and f'td["observation"]: ({n}, 6, 15, 15)' in code
+    for key in ("success", "collision"):
+        assert out["next", key].dtype == torch.bool and list(out["next", key].shape) == [n, 1]
+    assert f"# bool ({n}, 1)" in code
+    assert list(small.batch_size) == [8] and small_obs == [8, 6, 15, 15]
     assert n <= 256, "keep the quick start quick"
 
 
