@@ -1,0 +1,3 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=outputs/train_py_defaults/checkpoints/best.pt
