@@ -1,9 +1,8 @@
 """PPO must actually learn: on a small fixed static map it reaches >= 90% greedy success.
 
 Fails when learning is broken (wrong advantages, a sign error in the loss, an optimizer that never
-steps, actions decoupled from observations, ...). 150k frames in float32; 100k in bf16, whose products
-are emulated (slow) on CPUs without bfloat16 instructions: it reaches >= 90 % within them (95.3 % on both
-world sets on the 2-core reference machine).
+steps, actions decoupled from observations, ...). 28 batches of 2048 frames at a constant learning rate of
+1e-3, in float32 and in bf16 (whose products are emulated, slowly, on CPUs without bfloat16 instructions).
 """
 
 from __future__ import annotations
@@ -40,10 +39,9 @@ map
 """
 
 
-@pytest.mark.parametrize(  # bf16 must learn as well to be worth offering
-    ("precision", "frames"), [("fp32", 151552), ("bf16", 100352)]
-)
-def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision, frames):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16 must learn as well to be worth offering
+def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision):
+    frames = 28 * 2048
     map_file = tmp_path / "tiny.map"
     map_file.write_text(TINY_MAP)
     overrides = [
@@ -55,7 +53,9 @@ def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision,
         "train.num_envs=64",
         "train.frames_per_batch=2048",
         "algo.minibatch_size=512",
-        "train.eval_every=50000",
+        "algo.lr=1e-3",
+        "algo.anneal_lr=false",
+        "train.eval_every=0",
         "train.eval_episodes=64",
         "train.eval_image=false",
         "train.num_threads=1",
