@@ -179,6 +179,25 @@ def obs_shape(settings: WorldSettings | FovSettings) -> tuple[int, int, int]:
 
 # ------------------------------------------------------------------------------------- training groups
 @dataclass(frozen=True)
+class SubmititSettings:
+    """``train.submitit``: the job of each worker of ``collector=distributed`` with
+    ``distributed_launcher=submitit`` (one submitit job per worker: :mod:`hybridnav.training.distributed`)."""
+
+    cluster: str = "slurm"  #: ``slurm`` (an sbatch job per worker) or ``local`` (a local process per worker)
+    partition: str | None = None  #: Slurm partition (null: the cluster's default)
+    account: str | None = None  #: Slurm account to charge (null: the user's default)
+    qos: str | None = None  #: Slurm quality of service (null: the default)
+    timeout_min: int = 60  #: time limit of each worker job, in minutes (give it the whole run)
+    cpus_per_worker: int = 4  #: CPUs of each worker job (Slurm ``--cpus-per-task``)
+    gpus_per_worker: int = 0  #: GPUs of each worker job (Slurm ``--gpus-per-node``); the envs run on CPU
+    mem_gb: float | None = None  #: memory of each worker job in GB (null: the partition's default)
+    #: shell lines run in each worker job before the worker starts (``module load ...``, ``source .venv/...``)
+    setup: list[str] = field(default_factory=list)
+    #: further ``#SBATCH`` options, name -> value (``{constraint: cpu, exclusive: true}``)
+    additional_parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """``train`` node: budget, batching, device, evaluation and checkpoint cadence."""
 
@@ -190,9 +209,15 @@ class TrainSettings:
     #: (torch.distributed workers: :mod:`hybridnav.training.distributed`)
     collector: str = "single"
     num_workers: int = 2  #: worker processes for ``collector=multi`` and ``distributed``
-    distributed_launcher: str = "mp"  #: how ``collector=distributed`` starts workers: ``mp`` (local)
+    #: how ``collector=distributed`` starts workers: ``mp`` (local processes) or ``submitit`` (a job each,
+    #: set in ``train.submitit``: Slurm, or local processes)
+    distributed_launcher: str = "mp"
     distributed_backend: str = "gloo"  #: torch.distributed backend of ``collector=distributed``
     distributed_port: int | None = None  #: TCP port the workers reach the trainer on (None: a free one)
+    #: address the ``submitit`` workers reach the trainer on (None: this host's, from its host name); the
+    #: ``mp`` workers always use localhost
+    distributed_address: str | None = None
+    submitit: SubmititSettings = field(default_factory=SubmititSettings)  #: the worker jobs of ``submitit``
     num_threads: int | None = None  #: torch intra-op threads in the trainer (None: torch's default)
     precision: str = "fp32"  #: ``fp32`` or ``bf16`` (large products under autocast: models.precision)
     eval_every: int = 500_000  #: frames between greedy evaluations (0: only at the end)

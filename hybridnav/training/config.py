@@ -12,8 +12,10 @@ is generated or any process starts.
 from __future__ import annotations
 
 import importlib.util
+import ipaddress
+import shutil
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from hybridnav.config import (
@@ -32,6 +34,7 @@ from hybridnav.config import (
     ModelSettings,
     PPOSettings,
     RecurrentSettings,
+    SubmititSettings,
     TensorboardSettings,
     TrainSettings,
     WandbSettings,
@@ -51,8 +54,10 @@ from hybridnav.training.imitation import check_storable
 from hybridnav.training.optim import OPTIMIZERS
 
 COLLECTORS = ("single", "multi", "distributed")
-DISTRIBUTED_LAUNCHERS = ("mp",)  # how collector=distributed starts its workers: local processes
+#: how collector=distributed starts its workers: local processes, or one submitit job each
+DISTRIBUTED_LAUNCHERS = ("mp", "submitit")
 DISTRIBUTED_BACKENDS = ("gloo",)  # torch.distributed backends that move CPU batches
+SUBMITIT_CLUSTERS = ("slurm", "local")  # where train.distributed_launcher=submitit runs the worker jobs
 PROGRESS = ("auto", "bar", "lines")
 CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
 
@@ -67,6 +72,7 @@ __all__ = [
     "PPOSettings",
     "RecurrentSettings",
     "RunSettings",
+    "SubmititSettings",
     "TensorboardSettings",
     "TrainSettings",
     "WandbSettings",
@@ -120,8 +126,8 @@ def _check_train(t: TrainSettings) -> None:
 
 
 def _check_distributed(t: TrainSettings) -> None:
-    """``collector=distributed``: a known launcher and backend, torch.distributed, and a port the trainer
-    can listen on."""
+    """``collector=distributed``: a known launcher and backend, torch.distributed, the submitit jobs'
+    settings, and an address and port the trainer can listen on."""
     check_choice("train.distributed_launcher", t.distributed_launcher, DISTRIBUTED_LAUNCHERS)
     check_choice("train.distributed_backend", t.distributed_backend, DISTRIBUTED_BACKENDS)
     import torch.distributed
@@ -132,15 +138,93 @@ def _check_distributed(t: TrainSettings) -> None:
         )
     if t.distributed_port is not None:
         check_number("train.distributed_port", t.distributed_port, 1, 65535)
-        address = "localhost"  # where the mp workers reach the trainer
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            try:
-                s.bind((address, t.distributed_port))
-            except OSError as err:
-                raise ValueError(
-                    f"config key 'train.distributed_port' ({t.distributed_port}): the trainer cannot listen "
-                    f"on {address}:{t.distributed_port} ({err.strerror or err})"
-                ) from None
+    if t.distributed_launcher == "mp" and t.distributed_address is not None:
+        raise ValueError(
+            f"config key 'train.distributed_address' ({t.distributed_address!r}) is for "
+            "train.distributed_launcher=submitit; the mp workers reach the trainer on localhost"
+        )
+    if t.distributed_launcher == "submitit":
+        _check_submitit(t.submitit)
+    address = trainer_address(t)
+    if t.distributed_launcher == "submitit" and t.submitit.cluster == "slurm":
+        # a loopback address given explicitly is a bad value; one read off the host name is reported
+        # after sbatch's absence, which is what a run off the cluster meets first
+        if t.distributed_address is not None:
+            _check_reachable(t, address)
+        if not shutil.which("sbatch"):
+            raise ValueError(
+                "config key 'train.submitit.cluster' is 'slurm' but Slurm's sbatch is not on PATH here: run "
+                "on a Slurm login or compute node, or use train.submitit.cluster=local"
+            )
+        _check_reachable(t, address)
+    _check_listen("train.distributed_address", t.distributed_address, address, 0)
+    if t.distributed_port is not None:
+        _check_listen("train.distributed_port", t.distributed_port, address, t.distributed_port)
+
+
+def _check_listen(key: str, value: Any, address: str, port: int) -> None:
+    """The trainer can listen on ``address:port`` (0: on some port of ``address``); else an error
+    naming ``key``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((address, port))
+        except OSError as err:
+            where = f"{address}:{port}" if port else address
+            raise ValueError(
+                f"config key '{key}' ({value!r}): the trainer cannot listen on {where} "
+                f"({err.strerror or err})"
+            ) from None
+
+
+def trainer_address(t: TrainSettings) -> str:
+    """The IPv4 address the workers of ``collector=distributed`` reach the trainer on: localhost for
+    ``mp``; for ``submitit``, ``train.distributed_address`` or, when null, this host's address from its
+    host name (as TorchRL's submitit launcher finds it). Raises ``ValueError`` naming
+    ``train.distributed_address`` when the name does not resolve."""
+    if t.distributed_launcher == "mp":
+        return "127.0.0.1"
+    name = t.distributed_address if t.distributed_address is not None else socket.gethostname()
+    try:
+        return socket.gethostbyname(name)
+    except OSError as err:
+        what = "" if t.distributed_address is not None else f" (null: this host's name {name!r})"
+        raise ValueError(
+            f"config key 'train.distributed_address' ({t.distributed_address!r}){what} does not resolve to "
+            f"an address: {err.strerror or err}"
+        ) from None
+
+
+def _check_reachable(t: TrainSettings, address: str) -> None:
+    """Slurm workers run on other machines: the trainer's ``address`` must not be a loopback one."""
+    if ipaddress.ip_address(address).is_loopback:
+        raise ValueError(
+            f"config key 'train.distributed_address' ({t.distributed_address!r}) gives the trainer's address "
+            f"{address}, a loopback address the Slurm workers on other machines cannot reach; set it to this "
+            "host's address on the cluster network"
+        )
+
+
+def _check_submitit(s: SubmititSettings) -> None:
+    """``distributed_launcher=submitit``: submitit installed and the worker jobs' settings in range."""
+    if importlib.util.find_spec("submitit") is None:
+        raise ValueError(
+            "config key 'train.distributed_launcher' is 'submitit' but the submitit package is not "
+            'installed: pip install -e ".[distributed]", or use train.distributed_launcher=mp'
+        )
+    check_choice("train.submitit.cluster", s.cluster, SUBMITIT_CLUSTERS)
+    for key in ("partition", "account", "qos"):
+        value = getattr(s, key)
+        if value is not None and (not value.strip() or any(c.isspace() for c in value)):
+            fail(f"train.submitit.{key}", "a name without spaces, or null", value)
+    check_at_least("train.submitit.timeout_min", s.timeout_min, 1)
+    check_at_least("train.submitit.cpus_per_worker", s.cpus_per_worker, 1)
+    check_at_least("train.submitit.gpus_per_worker", s.gpus_per_worker, 0)
+    check_number("train.submitit.mem_gb", s.mem_gb, 0.0, strict_low=True, allow_none=True)
+    for name, value in s.additional_parameters.items():
+        if not name or any(c.isspace() for c in name) or name.startswith("-"):
+            fail("train.submitit.additional_parameters", "keyed by sbatch option names (no leading -)", name)
+        if value is None:
+            fail(f"train.submitit.additional_parameters.{name}", "a value", value)
 
 
 def _check_ppo(a: PPOSettings, t: TrainSettings) -> None:
@@ -269,6 +353,7 @@ def run_settings(cfg: Any) -> RunSettings:
     """
     world = world_settings(cfg)
     train = typed(TrainSettings, "train", config_node(cfg, "train"))
+    train = replace(train, submitit=SubmititSettings(**train.submitit))
     _check_train(train)
 
     algo_node = config_node(cfg, "algo")

@@ -127,11 +127,12 @@ def _make_collector(
     worlds: Worlds | None = None,
     frames_left: int = -1,
     transforms: Any = None,
+    run_dir: Path | None = None,
 ):
     t = settings.train
     if t.collector == "distributed":  # frames_left: its workers stop after the run's last batch
         return make_distributed_collector(
-            settings, policy, env_seed, device, frames_left, STOP_SIGNALS, worlds
+            settings, policy, env_seed, device, frames_left, STOP_SIGNALS, worlds, run_dir
         )
     if t.collector == "single":
         env: Any = GridNavEnv(
@@ -334,7 +335,7 @@ class _Run:
         net = self.algo.networks[0]
         transforms = net.env_transforms() if isinstance(net, RecurrentNetworks) else None
         self.collector = _make_collector(
-            s, self.algo.policy, env_seed, device, self.worlds, frames_left, transforms
+            s, self.algo.policy, env_seed, device, self.worlds, frames_left, transforms, self.run_dir
         )
         if exact:  # the stored episodes in flight, then the RNG state of the moment the checkpoint was taken
             run_state.restore(resume, self.collector, self.tracker)
