@@ -89,8 +89,8 @@ JOB_NAME = "hybridnav-worker"
 
 def submitit_parameters(s: SubmititSettings) -> dict[str, Any]:
     """``train.submitit`` as submitit's ``AutoExecutor.update_parameters`` keywords: the generic ones
-    (both clusters) and the ``slurm_`` ones (Slurm only; they override TorchRL's Slurm defaults, which are
-    never used here). Unset (null or empty) settings are left out, so Slurm's defaults apply."""
+    (both clusters) and the ``slurm_`` ones (Slurm only). Unset (null, empty or 0 GPUs) settings are
+    left out, so the cluster's defaults apply; TorchRL's own Slurm defaults are not used."""
     params = {
         "name": JOB_NAME,
         "timeout_min": s.timeout_min,
