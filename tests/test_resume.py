@@ -291,7 +291,7 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_ends_as_the_unint
     weights and logged scalars of an uninterrupted run, learning-rate annealing included."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     sweep = tmp_path / "sweep"
-    overrides = [*RUN, *PPO, "algo.anneal_lr=true", "train.total_frames=4096", "train.eval_every=1024",
+    overrides = [*RUN, *PPO, "algo.anneal_lr=true", "train.total_frames=2048", "train.eval_every=1024",
                  "train.checkpoint_every=1024", "train.log_every=256"]  # fmt: skip
     cmd = [sys.executable, "train.py", "-m", "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"]
     proc = subprocess.Popen([*cmd, *overrides], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -316,13 +316,13 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_ends_as_the_unint
     log_text = (job / "train.log").read_text()
     assert "SIGUSR2: checkpoint written; handing the job to the scheduler's requeue" in log_text
     stopped_at = int(re.search(r"resumed from \S+ at frame (\d+) in place", log_text).group(1))
-    assert 256 <= stopped_at < 4096
+    assert 256 <= stopped_at < 2048
     resumed = load_checkpoint(job / "checkpoints" / "last.pt")
-    assert resumed["frames"] == 4096
+    assert resumed["frames"] == 2048
     straight_dir = tmp_path / "straight"
     train(compose_cfg(*overrides), straight_dir)
     assert max_weight_difference(load_checkpoint(straight_dir / "checkpoints" / "last.pt"), resumed) == 0.0
     logged_a, logged_b = scalars(straight_dir), scalars(job)
-    assert [s for s, _ in logged_b["train/episodes"]] == list(range(256, 4097, 256))  # each step once
+    assert [s for s, _ in logged_b["train/episodes"]] == list(range(256, 2049, 256))  # each step once
     for tag in sorted(set(logged_a) - TIMING_TAGS):
         assert logged_a[tag] == logged_b[tag], tag

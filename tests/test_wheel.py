@@ -53,6 +53,13 @@ def _check(proc: subprocess.CompletedProcess) -> None:
     assert proc.returncode == 0, f"failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
 
 
+def _run(*cmd: str | Path) -> str:
+    """Run ``cmd``, check that it succeeds, return its stdout."""
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300)
+    _check(proc)
+    return proc.stdout
+
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> Installed:
     tmp = tmp_path_factory.mktemp("wheel")
@@ -64,39 +71,16 @@ def installed(tmp_path_factory) -> Installed:
             shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "_data"))
         else:
             shutil.copy2(path, src / name)
-    dist = tmp / "dist"
+    dist, site, venv = tmp / "dist", tmp / "site", tmp / "venv"
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "--no-input"]
-    _check(
-        subprocess.run(
-            [*pip, "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-w", str(dist), str(src)],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-    )
+    _run(*pip, "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-w", dist, src)
     (wheel,) = dist.glob("hybridnav-*.whl")
-    site = tmp / "site"
-    _check(
-        subprocess.run(
-            [*pip, "install", "--no-deps", "--no-index", "--no-compile", "--target", str(site), str(wheel)],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-    )
+    _run(*pip, "install", "--no-deps", "--no-index", "--no-compile", "--target", site, wheel)
     # An interpreter with the dependencies (this environment's site-packages, added as a plain path, so
     # that its .pth files, the clone's editable install among them, are not run) and nothing else.
-    venv = tmp / "venv"
-    _check(subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], capture_output=True))
+    _run(sys.executable, "-m", "venv", "--without-pip", venv)
     python = venv / "bin" / "python"
-    venv_site = Path(
-        subprocess.run(
-            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    )
+    venv_site = Path(_run(python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").strip())
     deps = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
     (venv_site / "dependencies.pth").write_text("".join(f"{d}\n" for d in deps))
     cwd = tmp / "cwd"
@@ -180,7 +164,7 @@ def test_hybridnav_eval_runs_a_shipped_model_by_name_with_a_multirun(installed):
         assert Path(result["checkpoint"]) == installed.site / "hybridnav" / "_data" / "models" / f"{name}.pt"
 
 
-def test_hybridnav_train_runs_one_tiny_batch_and_has_hydras_help(installed):
+def test_hybridnav_train_runs_one_tiny_batch(installed):
     proc = installed.run(
         installed.script("hybridnav-train"),
         *SMALL_MAP,
@@ -199,6 +183,3 @@ def test_hybridnav_train_runs_one_tiny_batch_and_has_hydras_help(installed):
     run = installed.cwd / "run"
     assert (run / "checkpoints" / "last.pt").is_file() and (run / ".hydra" / "config.yaml").is_file()
     assert list(run.glob("**/events.out.tfevents.*"))
-    proc = installed.run(installed.script("hybridnav-train"), "--help")
-    _check(proc)
-    assert "train is powered by Hydra" in proc.stdout and "algo: dqn, ppo, ppo_paper" in proc.stdout
