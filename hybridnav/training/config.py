@@ -177,9 +177,9 @@ def _check_listen(key: str, value: Any, address: str, port: int) -> None:
 
 
 def trainer_address(t: TrainSettings) -> str:
-    """The IPv4 address the workers of ``collector=distributed`` reach the trainer on: localhost for
-    ``mp``; for ``submitit``, ``train.distributed_address`` or, when null, this host's address from its
-    host name (as TorchRL's submitit launcher finds it). Raises ``ValueError`` naming
+    """The IPv4 address the workers of ``collector=distributed`` reach the trainer on: 127.0.0.1
+    (localhost) for ``mp``; for ``submitit``, ``train.distributed_address`` or, when null, this host's
+    address from its host name (as TorchRL's submitit launcher finds it). Raises ``ValueError`` naming
     ``train.distributed_address`` when the name does not resolve."""
     if t.distributed_launcher == "mp":
         return "127.0.0.1"

@@ -123,8 +123,8 @@ class RunCollector(DistributedCollector):
     TorchRL's own submitit launcher builds its executor itself (folder ``log_test`` in the working
     directory, whichever cluster submitit detects, TorchRL's fixed Slurm settings) and reads the trainer's
     address off the host name. This one submits with the run's executor and address, then lets TorchRL
-    open the trainer's side; with launcher ``mp`` it is TorchRL's collector unchanged. If the trainer
-    fails to come up (an error, Ctrl-C while waiting for queued jobs), the submitted jobs are cancelled.
+    open the trainer's side, which waits until every job runs; with launcher ``mp`` it is TorchRL's
+    collector unchanged. An error while submitting or opening cancels the jobs already submitted.
     """
 
     def __init__(self, *args: Any, executor: Any = None, address: str | None = None, **kwargs: Any) -> None:
