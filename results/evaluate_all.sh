@@ -88,15 +88,17 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
     done
   done
 fi
-if has layouts; then  # hybrid_layouts.pt (trained on map=mix) on the map families, the MovingAI maps, 50x50
-  L="policy=ppo checkpoint=models/hybrid_layouts.pt env.dynamic_density=0.01"
-  for f in data/movingai/*.map; do
-    n=$(basename "$f" .map)
-    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-      hydra.run.dir=results/layouts/movingai/$n/hybrid_layouts
+if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
+  for m in hybrid_layouts hybrid_layouts_shielded; do
+    L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
+    for f in data/movingai/*.map; do
+      n=$(basename "$f" .map)
+      $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+        hydra.run.dir=results/layouts/movingai/$n/$m
+    done
+    for fam in maze rooms warehouse; do
+      $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
+    done
+    $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
-  for fam in maze rooms warehouse; do
-    $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_layouts
-  done
-  $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_layouts
 fi

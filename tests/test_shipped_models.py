@@ -45,10 +45,10 @@ def test_paper_faithful_models_store_the_paper_setup(name):
     assert c["guidance"]["observe"] is (name != "no_guidance.pt")
 
 
-def test_hybrid_shielded_is_the_only_shielded_model():
+def test_the_shielded_models_say_so_in_their_name():
     for name in ALL:
         mask = torch.load(MODELS / name, weights_only=True)["config"]["env"]["action_mask"]
-        assert (mask == "shield") is (name == "hybrid_shielded.pt"), name
+        assert (mask == "shield") is name.endswith("_shielded.pt"), name
 
 
 @pytest.mark.parametrize("name", ALL)
