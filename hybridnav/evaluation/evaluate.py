@@ -180,7 +180,7 @@ def _evaluate(
         where = (
             settings.map.path
             if settings.map.kind == "movingai"
-            else f"random {settings.map.height}x{settings.map.width}"
+            else f"{settings.map.kind} {settings.map.height}x{settings.map.width}"
         )
         name = pol.name if result["actions"] is None else f"{pol.name} ({ev.actions})"
         title = f"policy={name}  map={where}  env={settings.env.name}  -> {out_dir}"
