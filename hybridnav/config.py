@@ -115,7 +115,9 @@ class EnvSettings:
     """``env`` group: moving obstacles, collisions and the step limit."""
 
     name: str = "dynamic"  #: ``dynamic`` or ``static`` (informational)
-    dynamic_density: float = 0.01  #: moving obstacles = round(density * H * W), in [0, 1)
+    #: moving obstacles = round(density * H * W), density in [0, 1): a number, or a ``[lo, hi]`` range
+    #: that each world draws its density from (uniformly), so worlds differ in their obstacle count
+    dynamic_density: Any = 0.01
     p_wait: float = 0.9  #: probability that a blocked obstacle waits rather than reverses
     collision_ends_episode: bool = True  #: a collision terminates the episode as a failure
     max_steps: int | None = None  #: truncation limit; None means H * W
@@ -768,7 +770,8 @@ def world_settings(cfg: Any) -> WorldSettings:
         if not Path(m.path).is_file():
             raise FileNotFoundError(f"config key 'map.path': map file not found: {m.path}")
 
-    check_fraction("env.dynamic_density", e.dynamic_density)
+    dynamic = check_range("env.dynamic_density", e.dynamic_density, 0.0, 1.0, open_high=True)
+    e = replace(e, dynamic_density=dynamic[0] if dynamic[0] == dynamic[1] else dynamic)
     check_fraction("env.p_wait", e.p_wait, closed=True)
     if e.max_steps is not None and e.max_steps < 1:
         fail("env.max_steps", ">= 1 (or null for H*W)", e.max_steps)

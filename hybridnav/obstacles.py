@@ -49,12 +49,15 @@ def step_obstacles(
     Args:
         routes: (N, K, R) integer flat cells of each route, or ``(flat, base)``: all routes in one
             1-D tensor and the (N, K) offset of each obstacle's route in it (no per-step copy).
-        route_len: (N, K) long number of cells per route (>= 2).
+        route_len: (N, K) long number of cells per route (>= 2). A route of cells off the map (an
+            inactive slot parked on a cell of its own, :class:`hybridnav.worlds.Worlds`) claims only
+            that cell: it never blocks an obstacle on the map.
         state: the obstacles now.
         robot_cells: (N, C) long flat cells the robot stands on (its cell now); obstacles keep out.
         uniform: (N, K) float in [0, 1), one draw per obstacle for the wait-or-reverse choice.
         p_wait: probability that a blocked obstacle waits.
-        num_cells: H * W.
+        num_cells: cells of the occupancy grid, above every cell in ``routes`` and ``robot_cells``
+            (``H * W``, or ``H * W + 1`` with the parked cell ``H * W`` of inactive slots).
 
     Returns:
         (new state, blocked (N, K) bool, waited (N, K) bool).

@@ -37,9 +37,15 @@ MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too 
 
 @tensorclass
 class Worlds:
-    """P worlds on H x W grids with K moving obstacles each, a ``tensordict`` tensorclass whose batch
+    """P worlds on H x W grids with K moving-obstacle slots each, a ``tensordict`` tensorclass whose batch
     dimension is the worlds (``batch_size=[P]``). Cells are flat ``row * W + col``
     (:mod:`hybridnav.maps.cells`).
+
+    **Inactive slots.** Worlds may hold fewer moving obstacles than K (``env.dynamic_density`` drawn
+    per world from a ``[lo, hi]`` range): world i's obstacles are slots ``0 .. k_i - 1``; every slot
+    after them is *inactive*, with ``route_len == 0`` and a route of parked cells ``H * W``,
+    one past the map's last cell (:func:`parked_cell`). The env parks an inactive obstacle there for
+    the whole episode: it is never shown, never collides and never blocks another obstacle.
 
     ``len(worlds)`` is P; ``worlds[idx]`` (an int, slice, bool mask or long index tensor) is a new pool of
     those worlds and ``worlds.to(device)`` moves every field (both from the tensorclass). :meth:`cat` joins
@@ -51,15 +57,20 @@ class Worlds:
     goal: torch.Tensor  # (P,) long, robot goal
     path: torch.Tensor  # (P, L) long, guidance cells start..goal, padded with the goal
     path_len: torch.Tensor  # (P,) long, number of moves on the guidance (goal index)
-    routes: torch.Tensor  # (P, K, R) long, obstacle routes, padded with their last cell
-    route_len: torch.Tensor  # (P, K) long, cells on each route (>= 2)
+    routes: torch.Tensor  # (P, K, R) long, obstacle routes, padded with their last cell; H * W if inactive
+    route_len: torch.Tensor  # (P, K) long, cells on each route (>= 2; 0 for an inactive slot)
     # (P, H, W) int16 (int32 when H * W >= 2**15): 4-connected moves to the goal on the static map,
     # -1 on static obstacles and cells cut off from the goal
     goal_dist: torch.Tensor
 
     @property
     def num_obstacles(self) -> int:
+        """K, the obstacle slots of every world (active or not)."""
         return self.routes.shape[1]
+
+    def obstacle_counts(self) -> torch.Tensor:
+        """(P,) long active moving obstacles per world (the slots with a route)."""
+        return (self.route_len > 0).sum(1)
 
     def path_index(self) -> torch.Tensor:
         """(P, H * W) long: index of each cell along the guidance, -1 off the path."""
@@ -84,6 +95,12 @@ class Worlds:
             return w.replace(path=_pad_to(w.path, lp), routes=_pad_to(w.routes, lr), goal_dist=dist)
 
         return torch.cat([padded(a), padded(b)])
+
+
+def parked_cell(height: int, width: int) -> int:
+    """The flat cell ``H * W`` an inactive obstacle slot stands on: one past the map's last cell, on no map
+    and in no field of view (every reader of obstacle cells skips cells ``>= H * W``)."""
+    return height * width
 
 
 def dist_dtype(height: int, width: int) -> torch.dtype:
@@ -129,31 +146,39 @@ def _goals_and_fields(blocked, u_goal, h, w, unpad, goal, dist, comp, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def _place(dist, goal, u_cells, cells, lo, hi):
+def _place(dist, goal, u_cells, active, cells, lo, hi):
     """Worlds lo..hi: distinct cells of the goal's component (goal excluded), a partial Fisher-Yates
-    shuffle driven by ``u_cells``: robot start, obstacle starts, obstacle goals."""
+    shuffle driven by ``u_cells``: robot start, then the starts and the goals of world i's
+    ``active[i]`` obstacles, written as columns ``0``, ``1 ..`` and ``1 + K ..`` of ``cells``
+    (1 + 2K columns); the inactive slots' columns get the parked cell ``H * W``."""
     c = dist.shape[1]
-    k = u_cells.shape[1]
+    k = (cells.shape[1] - 1) // 2
     pool = np.empty(c + 1, np.int32)
     for i in range(lo, hi):
         n = 0
         for j in range(c):  # reachable cells but the goal itself, branch-free
             pool[n] = j
             n += dist[i, j] > 0
-        for j in range(k):
+        a = active[i]
+        for j in range(1 + 2 * a):
             pick = min(j + int(u_cells[i, j] * (n - j)), n - 1)
             cell = pool[pick]
             pool[pick] = pool[j]
             pool[j] = cell
-            cells[i, j] = cell
+            cells[i, j if j <= a else j + k - a] = cell
+        for o in range(a, k):
+            cells[i, 1 + o] = c
+            cells[i, 1 + k + o] = c
 
 
 @njit(cache=True, nogil=True)
-def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, offset, route_len, lo, hi):
+def _plan(
+    blocked, dist, h, w, rowof, start, ob_start, ob_goal, active, path, routes, offset, route_len, lo, hi
+):
     """Worlds lo..hi: the guidance (descent on the goal's field from the start, padded with the goal)
-    and each obstacle's A* route, written at ``offset[i]`` of the flat ``routes``."""
+    and the A* route of each of world i's ``active[i]`` obstacles, written at ``offset[i]`` of the flat
+    ``routes`` (the inactive slots keep ``route_len`` 0)."""
     c = (h + 2) * (w + 2)
-    k = ob_start.shape[1]
     mark = np.empty(c, np.int32)
     g = np.zeros(c, np.int32)
     parent = np.zeros(c, np.int32)
@@ -163,9 +188,9 @@ def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, of
         for j in range(n, path.shape[1]):
             path[i, j] = path[i, n - 1]
         pos = offset[i]
-        if k:
+        if active[i]:
             mark_blocked(blocked[i], h, w, mark)
-        for o in range(k):
+        for o in range(active[i]):
             route_len[i, o] = astar_padded(
                 mark, rowof, h, w, ob_start[i, o], ob_goal[i, o], o, g, parent, stack, routes[pos:]
             )
@@ -173,13 +198,18 @@ def _plan(blocked, dist, h, w, rowof, start, ob_start, ob_goal, path, routes, of
 
 
 @njit(cache=True, nogil=True)
-def _pad_routes(flat, offset, route_len, out, lo, hi):
-    """Copy the flat routes of worlds lo..hi into ``out`` (P, K, R), padded with each last cell."""
+def _pad_routes(flat, offset, route_len, parked, out, lo, hi):
+    """Copy the flat routes of worlds lo..hi into ``out`` (P, K, R), padded with each last cell; an
+    inactive slot (``route_len`` 0) is all ``parked``."""
     k, r = out.shape[1], out.shape[2]
     for i in range(lo, hi):
         pos = offset[i]
         for o in range(k):
             n = route_len[i, o]
+            if n == 0:
+                for j in range(r):
+                    out[i, o, j] = parked
+                continue
             for j in range(n):  # two plain loops (the copy vectorises), not a min() per cell
                 out[i, o, j] = flat[pos + j]
             last = flat[pos + n - 1]
@@ -246,6 +276,7 @@ def generate_worlds(
     device: torch.device | str = "cpu",
     workers: int = 1,
     sampler: Callable[[int, torch.Generator], np.ndarray] | None = None,
+    obstacle_density: tuple[float, float] | None = None,
 ) -> Worlds:
     """Generate ``count`` solvable worlds.
 
@@ -269,6 +300,11 @@ def generate_worlds(
         sampler: draws the maps instead of the random maps of ``density``: called as
             ``sampler(n, generator)`` for each round of draws, it returns (n, H, W) bool maps
             (a :class:`hybridnav.maps.families.MapSampler`: structured families, density ranges).
+        obstacle_density: ``(lo, hi)``: each world draws its moving-obstacle density ``d`` uniformly in
+            ``[lo, hi]`` (one draw per world from ``generator``, before the maps) and has
+            ``k = round(d * H * W)`` obstacles, in slots ``0 .. k - 1`` of the ``num_obstacles`` slots
+            (at least ``round(hi * H * W)``); the other slots are inactive (see :class:`Worlds`).
+            None: every world has ``num_obstacles``.
     """
     device = torch.device(device)
     if fixed_map is not None:
@@ -278,7 +314,19 @@ def generate_worlds(
         raise ValueError("generate_worlds needs height and width, or a fixed_map")
     n_cells = height * width
     k = num_obstacles
-    need = 2 + 2 * k  # goal, start, obstacle starts and goals, all distinct
+    if obstacle_density is None:
+        active = np.full(count, k, dtype=np.int64)
+    else:
+        lo, hi = obstacle_density
+        if round(hi * height * width) > k:
+            raise ValueError(
+                f"generate_worlds: {k} obstacle slots cannot hold round({hi} * {height} * {width}) "
+                f"obstacles (obstacle_density={obstacle_density})"
+            )
+        drawn = lo + (hi - lo) * _uniform(generator, count)
+        # np.rint rounds half to even, as round() does for the scalar count; d <= hi keeps it <= k
+        active = np.minimum(np.rint(drawn * height * width).astype(np.int64), k)
+    need = 2 + 2 * active  # (count,) goal, start, obstacle starts and goals, all distinct
     ddtype = np.int16 if dist_dtype(height, width) == torch.int16 else np.int32
 
     threads = _Threads(workers, count)  # one executor for every kernel of this call
@@ -304,19 +352,22 @@ def generate_worlds(
                 blocked, goal, dist = maps, g, d
             else:  # redraws of the worlds whose goal's component was too small
                 blocked[todo], goal[todo], dist[todo] = maps, g, d
-            todo = todo[sizes < need]
+            todo = todo[sizes < need[todo]]
             if todo.size == 0:
                 break
         else:
-            raise _too_small(k, need, height, width, density)
+            raise _too_small(int(active[todo].max()), int(need[todo].max()), height, width, density)
 
-        cells = np.empty((count, need - 1), dtype=np.int64)
-        threads.split(_place, count, dist, goal, _uniform(generator, count, need - 1), cells)
+        cells = np.empty((count, 1 + 2 * k), dtype=np.int64)
+        threads.split(_place, count, dist, goal, _uniform(generator, count, 1 + 2 * k), active, cells)
         start, ob_start, ob_goal = cells[:, 0], cells[:, 1 : 1 + k], cells[:, 1 + k :]
         rows = np.arange(count)
         path_len = dist[rows, start].astype(np.int64)
         # Routes are at most as long as the detour through the robot's goal: a bound known before searching.
-        bound = (dist[rows[:, None], ob_start].astype(np.int64) + dist[rows[:, None], ob_goal] + 1).sum(1)
+        on = np.arange(k) < active[:, None]  # (count, K) active slots (the others hold the parked cell)
+        s_cell, g_cell = np.where(on, ob_start, 0), np.where(on, ob_goal, 0)
+        detour = dist[rows[:, None], s_cell].astype(np.int64) + dist[rows[:, None], g_cell] + 1
+        bound = np.where(on, detour, 0).sum(1)
         offset = np.zeros(count, dtype=np.int64)
         np.cumsum(bound[:-1], out=offset[1:])
         flat = np.empty(int(bound.sum()) + 1, dtype=np.int32)  # scratch: half the bytes of int64 to touch
@@ -331,15 +382,16 @@ def generate_worlds(
             start,
             ob_start,
             ob_goal,
+            active,
             path,
             flat,
             offset,
             route_len,
         )
         threads.split(_plan, count, *args)
-        routes = np.empty((count, k, int(route_len.max()) if k else 2), dtype=np.int64)
+        routes = np.empty((count, k, max(int(route_len.max()), 2) if k else 2), dtype=np.int64)
         if k:
-            threads.split(_pad_routes, count, flat, offset, route_len, routes)
+            threads.split(_pad_routes, count, flat, offset, route_len, parked_cell(height, width), routes)
     finally:
         threads.close()
 

@@ -56,6 +56,8 @@ def test_spaces_are_the_envs():
         ["guidance.reward=false", "fov.stack=1", "fov.moving_value=2.0", "fov.size=5"],
         ["env=static"],  # no moving obstacles
         ["map.pool_size=2", "env.collision_ends_episode=false"],  # many fresh pools
+        # worlds drawing their obstacle counts from a range: inactive slots in every step
+        ["env.dynamic_density=[0.0,0.1]", "env.action_mask=shield", "map.pool_size=4"],
     ],
 )
 def test_single_env_equals_torchrl_env(extra):

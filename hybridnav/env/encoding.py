@@ -28,8 +28,12 @@ class PoolEncoding:
     #: (P, Hp, Wp) int16/int32: BLOCKED on static cells and the padding, -1 on a free cell off the
     #: guidance, else the cell's index along the guidance (one gather serves the view and the reward)
     grid: torch.Tensor
-    routes: torch.Tensor  #: (P, K, R) int16/int32 obstacle routes, padded with their last cell
-    route_len: torch.Tensor  #: (P, K) long
+    #: (P, K, R) int16/int32 obstacle routes, padded with their last cell; an inactive slot's is all the
+    #: parked cell H * W (:class:`~hybridnav.worlds.Worlds`)
+    routes: torch.Tensor
+    #: (P, K) long cells the env steps each obstacle along: the route's length, 2 for an inactive slot (it
+    #: claims the parked cell every step, is blocked by itself and so never leaves it)
+    route_len: torch.Tensor
     start: torch.Tensor  #: (P,) long robot start (flat cell)
     goal: torch.Tensor  #: (P,) long
     path_len: torch.Tensor  #: (P,) long moves on the guidance
@@ -92,7 +96,7 @@ def encode_worlds(worlds: Worlds, half: int, replan: bool) -> PoolEncoding:
     return PoolEncoding(
         grid=t(grid),
         routes=t(worlds.routes.cpu().numpy().astype(dtype)),
-        route_len=worlds.route_len,
+        route_len=worlds.route_len.clamp_min(2),
         start=worlds.start,
         goal=worlds.goal,
         path_len=worlds.path_len,

@@ -19,7 +19,7 @@ from hybridnav.env.reward import descent_reward, guidance_reward
 from hybridnav.env.state import EnvState
 from hybridnav.maps import cell_to_rc, load_movingai, rc_to_cell
 from hybridnav.obstacles import ObstacleState, robot_collides, step_obstacles
-from hybridnav.worlds import Worlds
+from hybridnav.worlds import Worlds, parked_cell
 
 # Action ids and their (d_row, d_col).
 UP, DOWN, LEFT, RIGHT, IDLE = range(5)
@@ -38,16 +38,20 @@ GOAL = 2.0  # the goal, shown with or without guidance
 class GridNavEnv(EnvBase):
     """N grid worlds with static and moving obstacles, stepped together (``batch_size == [N]``).
 
-    **Worlds.** Each episode runs on a world: a static H x W map (random with ``map.static_density``,
-    or a MovingAI file), a robot start and goal in one connected component, the global guidance P_g
-    (a shortest 4-connected path on the static map, what A* returns), and
-    ``round(env.dynamic_density * H * W)`` moving obstacles with their own start, goal and shortest
-    route. Worlds are generated in bulk into a pool of ``map.pool_size``; a reset copies the next
-    world of the pool. Each world serves ``map.pool_reuse`` episodes, then a fresh pool is generated
-    (when it is needed, on ``map.workers`` threads, or with ``map.prefetch_thread`` in a background
-    thread while the previous one is played; the same worlds either way). Given ``worlds``
-    form a fixed pool instead, played in order and cycling. The pool is :attr:`pool`, a
-    :class:`~hybridnav.env.pool.WorldPool` (read its ``size``, ``fixed`` and ``generation``).
+    **Worlds.** Each episode runs on a world: a static H x W map (random with ``map.static_density``, or a
+    MovingAI file), a robot start and goal in one connected component, the global guidance P_g (a shortest
+    4-connected path on the static map, what A* returns), and ``round(env.dynamic_density * H * W)`` moving
+    obstacles with their own start, goal and shortest route. With a ``[lo, hi]`` range for
+    ``env.dynamic_density`` each world draws its density uniformly in it, so worlds differ in their obstacle
+    count k_i; the env keeps K = ``round(hi * H * W)`` obstacle slots per world (``num_obstacles``) and a
+    world's slots beyond k_i are inactive: parked on the cell ``H * W``
+    (:func:`hybridnav.worlds.parked_cell`), they are never shown, never collide, never block an obstacle and
+    never mask an action. Worlds are generated in bulk into a pool of ``map.pool_size``; a reset copies the
+    next world of the pool. Each world serves ``map.pool_reuse`` episodes, then a fresh pool is generated
+    (when it is needed, on ``map.workers`` threads, or with ``map.prefetch_thread`` in a background thread
+    while the previous one is played; the same worlds either way). Given ``worlds`` form a fixed pool
+    instead, played in order and cycling. The pool is :attr:`pool`, a :class:`~hybridnav.env.pool.WorldPool`
+    (read its ``size``, ``fixed`` and ``generation``).
 
     **Action** ``"action"``: ``Categorical(5)``, shape (N,): 0 Up, 1 Down, 2 Left, 3 Right, 4 Idle.
 
@@ -106,7 +110,8 @@ class GridNavEnv(EnvBase):
     **State.** :meth:`state` returns a read-only snapshot, an :class:`~hybridnav.env.state.EnvState`
     (a frozen dataclass): per env the robot's cell (flat ``cell`` and ``pos`` (row, col)), ``goal``,
     ``start``, the guidance P_g (``guidance``, ``path_len``), ``progress`` along it, ``best_dist`` (with
-    ``guidance.replan``), ``steps``, the moving obstacles' cells, routes and route lengths, the static
+    ``guidance.replan``), ``steps``, the moving obstacles' cells (``H * W`` for an inactive slot; see
+    ``obstacle_active``), routes and route lengths (0 for an inactive slot), the static
     map ``blocked``, the goal distance field ``goal_dist`` and the ``world_id`` in the pool. Its
     tensors are copies: writing into them never changes the env, and later steps never change them.
     Classical policies, the evaluation runner and episode recorders read the env only through it (and
@@ -146,9 +151,10 @@ class GridNavEnv(EnvBase):
         h, w = self.height, self.width
         if worlds is not None:
             self.num_obstacles = worlds.num_obstacles
-        else:
-            self.num_obstacles = int(round(s.env.dynamic_density * h * w))
+        else:  # the slots per world: the obstacles of the densest world of a [lo, hi] range
+            self.num_obstacles = int(round(_density_range(s.env.dynamic_density)[1] * h * w))
         self.max_steps = s.env.max_steps if s.env.max_steps is not None else h * w
+        self._parked = parked_cell(h, w)  # the cell of inactive obstacle slots, past the map's last
         self.fov = s.fov.size
         self.half = self.fov // 2
         self.hp, self.wp = h + 2 * self.half, w + 2 * self.half
@@ -338,7 +344,7 @@ class GridNavEnv(EnvBase):
         if self.num_obstacles:
             orow = cell // self.width - r.unsqueeze(1) + h
             ocol = cell % self.width - c.unsqueeze(1) + h
-            inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s)
+            inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s) & (cell < self._parked)
             slot = torch.where(inside, orow * s + ocol, s * s)
             occ = torch.zeros(n, s * s + 1, dtype=torch.bool, device=self.device)
             occ.scatter_(1, slot, True)
@@ -418,6 +424,7 @@ class GridNavEnv(EnvBase):
             o_col = self.obstacles.cell % self.width
             r, c = self.pos[:, :1], self.pos[:, 1:]  # (N, 1)
             visible = ((o_row - r).abs() <= h) & ((o_col - c).abs() <= h)  # (N, K) in the S x S view
+            visible &= self.obstacles.cell < self._parked  # inactive slots are on no map
             dist = (target[..., :1] - o_row.unsqueeze(1)).abs() + (target[..., 1:] - o_col.unsqueeze(1)).abs()
             threat = ((dist <= 1) & visible.unsqueeze(1)).any(-1)  # (N, 4): on or next to an obstacle
             allowed[:, :IDLE] &= ~threat
@@ -464,7 +471,7 @@ class GridNavEnv(EnvBase):
                 old_cell.unsqueeze(1),
                 u,
                 s.env.p_wait,
-                self.height * self.width,
+                self._parked + 1,  # the parked cell too: inactive slots claim it (and only they)
             )
             hit_moving = robot_collides(old_cell, new_cell, prev_cells, self.obstacles.cell) & ~hit_static
         else:
@@ -561,7 +568,7 @@ class GridNavEnv(EnvBase):
             best_dist=self.best_dist.clone(),
             steps=self.steps.clone(),
             obstacle_cells=self.obstacles.cell.clone(),
-            route_len=self.route_len.clone(),
+            route_len=torch.where(self.obstacles.cell < self._parked, self.route_len, 0),
             _worlds=self.pool.worlds,
         )
 
@@ -608,7 +615,7 @@ class GridNavEnv(EnvBase):
             cells = cells.to(torch.int64)
             orow = cells // self.width - self.pos[:, :1] + h
             ocol = cells % self.width - self.pos[:, 1:] + h
-            inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s)
+            inside = (orow >= 0) & (orow < s) & (ocol >= 0) & (ocol < s) & (cells < self._parked)
             out.scatter_(1, torch.where(inside, orow * s + ocol, s * s), True)
         return out[:, : s * s].view(n, s, s)
 
@@ -619,6 +626,11 @@ class GridNavEnv(EnvBase):
         w = self.pool.worlds
         cells = w.path[wid, : int(w.path_len[wid]) + 1].cpu().numpy()
         return np.stack(cell_to_rc(cells, self.width), 1)
+
+
+def _density_range(density: float | tuple[float, float]) -> tuple[float, float]:
+    """``env.dynamic_density`` (a checked number or ``(lo, hi)``) as ``(lo, hi)``."""
+    return tuple(density) if isinstance(density, (list, tuple)) else (density, density)
 
 
 def make_env(

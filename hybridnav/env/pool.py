@@ -188,6 +188,7 @@ class WorldPool:
 
     def _generate(self, seed: int) -> tuple[Worlds, PoolEncoding | None]:
         s = self._settings
+        dyn = s.env.dynamic_density  # a number, or a [lo, hi] range drawn per world
         gen = torch.Generator(device=self.device)
         gen.manual_seed(seed)
         worlds = generate_worlds(
@@ -199,6 +200,7 @@ class WorldPool:
             density=s.map.static_density if self._fixed_map is None and self._sampler is None else 0.0,
             fixed_map=self._fixed_map,
             sampler=self._sampler,
+            obstacle_density=tuple(dyn) if isinstance(dyn, (list, tuple)) and dyn[0] != dyn[1] else None,
             device=self.device,
             workers=self._workers(),
         )

@@ -58,7 +58,8 @@ class SingleWorld:
         self.obst = np.zeros((3, self.k), dtype=np.int64)  # route index, direction, cell
         self.route_len = np.zeros(self.k, dtype=np.int64)
         self.route_base = np.zeros(self.k, dtype=np.int64)
-        self.count = np.zeros(env.height * env.width, dtype=np.uint8)  # per-cell claims, zero between steps
+        # per-cell claims, zero between steps; the last is the parked cell H * W of inactive obstacle slots
+        self.count = np.zeros(env.height * env.width + 1, dtype=np.uint8)
         self.mask = np.ones(5, dtype=bool)
         self._uniform = torch.empty(self.k)  # the obstacles' draws of a step, in place
         self.u = self._uniform.numpy()  # a view of them
@@ -166,6 +167,8 @@ def _frame(grid, succ, st, obst, out, fp, ip):
             out[1, i, j] = fp[LUT + k]
     for k in range(obst.shape[1]):
         cell = obst[2, k]
+        if cell >= ip[H] * w:  # an inactive slot, parked off the map
+            continue
         orow = cell // w - r + half
         ocol = cell % w - c + half
         if 0 <= orow < s and 0 <= ocol < s:
@@ -187,6 +190,8 @@ def _action_mask(grid, st, obst, ip, mask):
         mask[m] = grid[base + (tr + half) * wp + tc + half] != BLOCKED
         if mode == 2:
             for k in range(obst.shape[1]):
+                if obst[2, k] >= ip[H] * w:  # an inactive slot, parked off the map
+                    continue
                 orow, ocol = obst[2, k] // w, obst[2, k] % w
                 if abs(orow - r) <= half and abs(ocol - c) <= half and abs(tr - orow) + abs(tc - ocol) <= 1:
                     mask[m] = False

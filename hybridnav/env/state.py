@@ -37,8 +37,10 @@ class EnvState:
     progress: torch.Tensor  #: (N,) long highest guidance index reached this episode (0 at the start)
     best_dist: torch.Tensor  #: (N,) long lowest static goal distance yet (``guidance.replan``; else 0)
     steps: torch.Tensor  #: (N,) long steps taken this episode
-    obstacle_cells: torch.Tensor  #: (N, K) long flat cells of the moving obstacles
-    route_len: torch.Tensor  #: (N, K) long cells on each obstacle's route (>= 2)
+    #: (N, K) long flat cells of the moving obstacles; ``H * W`` (on no map) for an inactive slot of a
+    #: world with fewer obstacles than K (:class:`~hybridnav.worlds.Worlds`, :attr:`obstacle_active`)
+    obstacle_cells: torch.Tensor
+    route_len: torch.Tensor  #: (N, K) long cells on each obstacle's route (>= 2; 0 for an inactive slot)
     _worlds: Worlds = field(repr=False)  # the pool at the snapshot; never modified in place
 
     # ------------------------------------------------------------------ derived
@@ -52,8 +54,14 @@ class EnvState:
         return torch.stack(cell_to_rc(self.goal, self.width), 1)
 
     @property
+    def obstacle_active(self) -> torch.Tensor:
+        """(N, K) bool: the slot holds an obstacle on the map (False for inactive slots, all episode)."""
+        return self.obstacle_cells < self.height * self.width
+
+    @property
     def obstacle_rc(self) -> torch.Tensor:
-        """(N, K, 2) long moving obstacles' (row, col)."""
+        """(N, K, 2) long moving obstacles' (row, col); an inactive slot's is ``(H, 0)``, off the map
+        (select with :attr:`obstacle_active`)."""
         return torch.stack(cell_to_rc(self.obstacle_cells, self.width), -1)
 
     # ------------------------------------------------------------------ per world (lazy)
@@ -69,8 +77,9 @@ class EnvState:
 
     @cached_property
     def routes(self) -> torch.Tensor:
-        """(N, K, R) long flat cells of each obstacle's route, padded with its last cell (lazy). An
-        obstacle walks its route to the end and back (:mod:`hybridnav.obstacles`)."""
+        """(N, K, R) long flat cells of each obstacle's route, padded with its last cell (lazy); all
+        ``H * W`` for an inactive slot. An obstacle walks its route to the end and back
+        (:mod:`hybridnav.obstacles`)."""
         return self._worlds.routes[self.world_id]
 
     @cached_property

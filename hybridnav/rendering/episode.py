@@ -41,7 +41,7 @@ class EpisodeTrace:
 
     blocked: np.ndarray  # (H, W) bool, static obstacles
     robot: np.ndarray  # (T + 1, 2) int, robot (row, col) before the first step and after each step
-    obstacles: np.ndarray  # (T + 1, K, 2) int, moving obstacles at the same instants (K may be 0)
+    obstacles: np.ndarray  # (T + 1, K, 2) int, the active moving obstacles at the same instants (K may be 0)
     guidance: np.ndarray  # (L + 1, 2) int, the A* guidance from start to goal
     goal: tuple[int, int]  # robot goal (row, col)
     title: str = ""  # outcome line, e.g. "astar | episode 3 | success in 57 steps"

@@ -118,6 +118,7 @@ class AStarReplan(Policy):
         cells = st.obstacle_cells.cpu().numpy()  # (N, K)
         o_r, o_c = cell_to_rc(cells, width)
         visible = (np.abs(o_r - pos[:, :1]) <= half) & (np.abs(o_c - pos[:, 1:]) <= half)  # (N, K)
+        visible &= st.obstacle_active.cpu().numpy()  # inactive slots are parked off the map
         actions = np.full(n, IDLE, dtype=np.int64)
         for i in np.flatnonzero(active.cpu().numpy()):
             grid = self._maps[i].copy()

@@ -179,7 +179,9 @@ class _Episodes:
         self.first_hit = torch.full((n,), NO_COLLISION, dtype=torch.int64, device=dev)  # 1st collision kind
         self.history = torch.zeros(n, STUCK_WINDOW, dtype=torch.int64, device=dev)  # robot cell after step t
         self.env_ids = torch.arange(n, device=dev)
-        self.traces: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        # per recorded env: robot cells, obstacle cells, the active obstacle slots (inactive ones are
+        # parked off the map all episode and left out of the trace)
+        self.traces: dict[int, tuple[list[np.ndarray], list[np.ndarray], np.ndarray]] = {}
         self.records: list[EpisodeRecord] = []
         self.finished_traces: dict[int, EpisodeTrace] = {}
 
@@ -187,9 +189,11 @@ class _Episodes:
         """Start the traces of the envs ``ids`` whose episode is recorded."""
         for i in ids.tolist():
             if int(self.episode[i]) < self.record:
+                keep = st.obstacle_active[i].cpu().numpy()
                 self.traces[i] = (
                     [st.pos[i].cpu().numpy()],
-                    [np.stack(cell_to_rc(st.obstacle_cells[i].cpu().numpy(), self.width), -1)],
+                    [np.stack(cell_to_rc(st.obstacle_cells[i].cpu().numpy()[keep], self.width), -1)],
+                    keep,
                 )
 
     def step(self, before: EnvState, state: EnvState, action: torch.Tensor, out: TensorDictBase) -> None:
@@ -214,10 +218,10 @@ class _Episodes:
         self.collided |= out["collision"].reshape(n).cpu() & active
         if self.traces:
             pos_np, cells_np = state.pos.cpu().numpy(), state.obstacle_cells.cpu().numpy()
-            for i, (robot, obs) in self.traces.items():
+            for i, (robot, obs, keep) in self.traces.items():
                 if active[i]:
                     robot.append(pos_np[i].copy())
-                    obs.append(np.stack(cell_to_rc(cells_np[i], self.width), -1))
+                    obs.append(np.stack(cell_to_rc(cells_np[i][keep], self.width), -1))
 
     def ended(self, out: TensorDictBase) -> torch.Tensor:
         """(k,) the live envs whose episode ended in this step."""
@@ -263,7 +267,7 @@ class _Episodes:
             )
             self.records.append(rec)
             if i in self.traces:
-                robot, obs = self.traces.pop(i)
+                robot, obs, _ = self.traces.pop(i)
                 self.finished_traces[rec.episode] = EpisodeTrace(
                     blocked=state.blocked[i].cpu().numpy(),
                     robot=np.stack(robot),
