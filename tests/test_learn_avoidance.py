@@ -24,9 +24,9 @@ A phase is set by giving the obstacle its ping-pong trajectory unrolled from tha
 is longer than an episode, so the obstacle never reaches its end. ``env.p_wait=1``: an obstacle that
 the robot blocks waits, so it never turns back and leaves its unrolled trajectory.
 
-The learning run trains for 100k frames on one thread; with ``algo.lr=1e-9`` the run stays at the
-untrained policy's level. Fails when learning is broken or when the observation or the
-collision signal does not carry the obstacles' motion.
+The learning run trains 15 batches (30k frames) at a constant learning rate of 1e-3 on one thread; with
+``algo.lr=1e-9`` the run stays at the untrained policy's level. Fails when learning is broken or when the
+observation or the collision signal does not carry the obstacles' motion.
 """
 
 from __future__ import annotations
@@ -146,10 +146,12 @@ def test_blind_and_open_loop_walkers_collide_where_a_waiting_robot_gets_across(w
 
 
 TRAIN_OVERRIDES = (
-    "train.total_frames=102400",
+    "train.total_frames=30720",
     "train.num_envs=64",
     "train.frames_per_batch=2048",
     "algo.minibatch_size=512",
+    "algo.lr=1e-3",
+    "algo.anneal_lr=false",
     "train.eval_every=0",
     "train.eval_episodes=216",  # the greedy evaluation plays each world once
     "train.eval_image=false",
@@ -161,7 +163,7 @@ TRAIN_OVERRIDES = (
 
 def test_ppo_learns_to_wait_for_crossing_obstacles(worlds, tmp_path):
     result = train(compose_cfg(*TRAIN_OVERRIDES), tmp_path / "run", worlds=worlds)
-    assert result.frames == 102400
+    assert result.frames == 30720
     assert result.last_eval_success >= 0.9, f"greedy success {result.last_eval_success:.1%} after training"
 
     # The saved greedy policy, run by the evaluation runner: it gets across without collisions and,
