@@ -19,7 +19,7 @@ from hybridnav.training import load_policy, train
 from hybridnav.training.algorithms import build_algorithm
 from hybridnav.training.config import run_settings
 
-from conftest import TINY_RUN, compose_cfg
+from conftest import PPO_TINY, TINY_RUN, compose_cfg
 
 OBS = (6, 15, 15)
 
@@ -176,21 +176,15 @@ def test_a_bf16_run_trains_and_writes_a_float32_checkpoint(tmp_path, extra, capl
     assert td["action"].shape == (4,)
 
 
-def test_a_float32_run_resumes_in_bf16(tmp_path):
-    base = [
-        *TINY_RUN,
-        "algo.minibatch_size=128",
-        "train.eval_every=0",
-        "train.eval_episodes=2",
-        "train.eval_image=false",
-    ]
-    train(compose_cfg(*base, "train.total_frames=256"), tmp_path / "a")
-    last = tmp_path / "a" / "checkpoints" / "last.pt"
+def test_a_float32_run_resumes_in_bf16(tmp_path, tiny_run):
+    last = tiny_run / "checkpoints" / "last.pt"  # float32, 768 frames
+    assert load_checkpoint(last)["config"]["train"]["precision"] == "fp32"
+    overrides = [*TINY_RUN, *PPO_TINY, "train.eval_every=0", "train.eval_episodes=2"]
     result = train(
-        compose_cfg(*base, "train.total_frames=512", "train.precision=bf16", f"train.resume={last}"),
+        compose_cfg(*overrides, "train.total_frames=1024", "train.precision=bf16", f"train.resume={last}"),
         tmp_path / "b",
     )
-    assert result.frames == 512
+    assert result.frames == 1024
     assert (
         load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")["config"]["train"]["precision"] == "bf16"
     )
