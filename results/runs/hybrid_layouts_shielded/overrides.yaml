@@ -1,0 +1,3 @@
+- +experiment=hybrid_layouts
+- env.action_mask=shield
+- train.progress=lines

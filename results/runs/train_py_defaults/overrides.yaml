@@ -1,0 +1,2 @@
+- train.num_threads=1
+- train.progress=lines
