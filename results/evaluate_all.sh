@@ -101,4 +101,10 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
     done
     $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
+  for m in hybrid hybrid_shielded; do  # the models trained on random maps, on the families
+    L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
+    for fam in maze rooms warehouse; do
+      $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
+    done
+  done
 fi
