@@ -31,7 +31,7 @@ fov:
   moving_value: -1.0
 policy:
   name: ppo
-checkpoint: /work/exp/A_default/checkpoints/last.pt
+checkpoint: outputs/A_default/checkpoints/last.pt
 eval:
   episodes: 500
   seed: 12345

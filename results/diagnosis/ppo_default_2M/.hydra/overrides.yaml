@@ -1,4 +1,4 @@
 - policy=ppo
-- checkpoint=/work/exp/A_default/checkpoints/last.pt
+- checkpoint=outputs/A_default/checkpoints/last.pt
 - eval.progress=false
 - eval.num_envs=100

@@ -31,7 +31,7 @@ fov:
   moving_value: -1.0
 policy:
   name: ppo
-checkpoint: /work/exp/E_mv2/checkpoints/last.pt
+checkpoint: outputs/E_mv2/checkpoints/last.pt
 eval:
   episodes: 500
   seed: 12345

@@ -114,13 +114,13 @@ hydra:
     - hydra.mode=RUN
     task:
     - policy=ppo
-    - checkpoint=/work/exp/E_mv2/checkpoints/last.pt
+    - checkpoint=outputs/E_mv2/checkpoints/last.pt
     - eval.progress=false
     - eval.num_envs=100
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=/work/exp/E_mv2/checkpoints/last.pt,eval.num_envs=100,eval.progress=false,policy=ppo
+    override_dirname: checkpoint=outputs/E_mv2/checkpoints/last.pt,eval.num_envs=100,eval.progress=false,policy=ppo
     id: ???
     num: ???
     config_name: eval

@@ -1,4 +1,4 @@
 - policy=ppo
-- checkpoint=/work/exp/E_mv2/checkpoints/last.pt
+- checkpoint=outputs/E_mv2/checkpoints/last.pt
 - eval.progress=false
 - eval.num_envs=100

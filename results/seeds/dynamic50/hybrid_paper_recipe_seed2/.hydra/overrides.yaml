@@ -1,3 +1,3 @@
 - eval.progress=false
 - policy=ppo
-- checkpoint=/work/runs/hybrid_paper_seed2/checkpoints/best.pt
+- checkpoint=outputs/hybrid_paper_seed2/checkpoints/best.pt

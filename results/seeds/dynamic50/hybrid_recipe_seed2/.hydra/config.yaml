@@ -31,7 +31,7 @@ fov:
   moving_value: -1.0
 policy:
   name: ppo
-checkpoint: /work/runs/hybrid_seed2/checkpoints/best.pt
+checkpoint: outputs/hybrid_seed2/checkpoints/best.pt
 eval:
   episodes: 500
   seed: 12345

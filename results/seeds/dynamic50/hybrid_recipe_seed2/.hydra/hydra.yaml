@@ -115,11 +115,11 @@ hydra:
     task:
     - eval.progress=false
     - policy=ppo
-    - checkpoint=/work/runs/hybrid_seed2/checkpoints/best.pt
+    - checkpoint=outputs/hybrid_seed2/checkpoints/best.pt
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=/work/runs/hybrid_seed2/checkpoints/best.pt,eval.progress=false,policy=ppo
+    override_dirname: checkpoint=outputs/hybrid_seed2/checkpoints/best.pt,eval.progress=false,policy=ppo
     id: ???
     num: ???
     config_name: eval
