@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
@@ -694,6 +694,14 @@ def check_range(
     if lo > hi:
         fail(key, "a [lo, hi] range with lo <= hi", list(value))
     return (float(lo), float(hi))
+
+
+def as_range(value: float | Sequence[float]) -> tuple[float, float]:
+    """A value :func:`check_range` accepted (a number or ``[lo, hi]``) as ``(lo, hi)`` floats."""
+    if isinstance(value, (list, tuple)):
+        lo, hi = value
+        return (float(lo), float(hi))
+    return (float(value), float(value))
 
 
 def _checked_generated_map(m: MapSettings) -> MapSettings:

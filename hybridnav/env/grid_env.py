@@ -12,7 +12,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from hybridnav.config import FovSettings, WorldSettings, obs_shape, world_settings
+from hybridnav.config import FovSettings, WorldSettings, as_range, obs_shape, world_settings
 from hybridnav.env.encoding import BLOCKED, encode_worlds
 from hybridnav.env.pool import WorldPool
 from hybridnav.env.reward import descent_reward, guidance_reward
@@ -152,7 +152,7 @@ class GridNavEnv(EnvBase):
         if worlds is not None:
             self.num_obstacles = worlds.num_obstacles
         else:  # the slots per world: the obstacles of the densest world of a [lo, hi] range
-            self.num_obstacles = int(round(_density_range(s.env.dynamic_density)[1] * h * w))
+            self.num_obstacles = int(round(as_range(s.env.dynamic_density)[1] * h * w))
         self.max_steps = s.env.max_steps if s.env.max_steps is not None else h * w
         self._parked = parked_cell(h, w)  # the cell of inactive obstacle slots, past the map's last
         self.fov = s.fov.size
@@ -163,10 +163,7 @@ class GridNavEnv(EnvBase):
         elif self.fixed_map is not None:
             free_cells = int((~self.fixed_map).sum())
         elif s.map.kind == "random" and s.map.size is None:
-            density = s.map.static_density
-            free_cells = h * w - int(
-                round(max(density if isinstance(density, (list, tuple)) else [density]) * h * w)
-            )
+            free_cells = h * w - int(round(as_range(s.map.static_density)[1] * h * w))
         else:  # structured families: the world generator reports a map too small for the obstacles
             free_cells = h * w
         need = 2 + 2 * self.num_obstacles
@@ -626,11 +623,6 @@ class GridNavEnv(EnvBase):
         w = self.pool.worlds
         cells = w.path[wid, : int(w.path_len[wid]) + 1].cpu().numpy()
         return np.stack(cell_to_rc(cells, self.width), 1)
-
-
-def _density_range(density: float | tuple[float, float]) -> tuple[float, float]:
-    """``env.dynamic_density`` (a checked number or ``(lo, hi)``) as ``(lo, hi)``."""
-    return tuple(density) if isinstance(density, (list, tuple)) else (density, density)
 
 
 def make_env(

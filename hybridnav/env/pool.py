@@ -15,7 +15,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import numpy as np
 import torch
 
-from hybridnav.config import WorldSettings
+from hybridnav.config import WorldSettings, as_range
 from hybridnav.env.encoding import PoolEncoding, cat_encodings
 from hybridnav.maps.families import map_sampler
 from hybridnav.worlds import Worlds, generate_worlds
@@ -188,7 +188,7 @@ class WorldPool:
 
     def _generate(self, seed: int) -> tuple[Worlds, PoolEncoding | None]:
         s = self._settings
-        dyn = s.env.dynamic_density  # a number, or a [lo, hi] range drawn per world
+        dyn = as_range(s.env.dynamic_density)  # drawn per world when lo < hi
         gen = torch.Generator(device=self.device)
         gen.manual_seed(seed)
         worlds = generate_worlds(
@@ -200,7 +200,7 @@ class WorldPool:
             density=s.map.static_density if self._fixed_map is None and self._sampler is None else 0.0,
             fixed_map=self._fixed_map,
             sampler=self._sampler,
-            obstacle_density=tuple(dyn) if isinstance(dyn, (list, tuple)) and dyn[0] != dyn[1] else None,
+            obstacle_density=dyn if dyn[0] != dyn[1] else None,
             device=self.device,
             workers=self._workers(),
         )

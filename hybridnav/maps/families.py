@@ -28,26 +28,18 @@ Nothing here imports TorchRL; :class:`MapSampler` is what the world generator ca
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from numba import njit
 
-from hybridnav.config import MapSettings
+from hybridnav.config import MapSettings, as_range
 from hybridnav.maps.random import random_maps, random_maps_ranged
 
 FAMILIES = ("random", "maze", "rooms", "warehouse")
 Range = tuple[float, float]
-
-
-def as_range(value: float | Sequence[float]) -> Range:
-    """``v`` -> ``(v, v)``; ``[lo, hi]`` -> ``(lo, hi)``."""
-    if isinstance(value, (int, float)):
-        return (float(value), float(value))
-    lo, hi = value
-    return (float(lo), float(hi))
 
 
 def _uniform(generator: torch.Generator, *shape: int) -> np.ndarray:
@@ -336,9 +328,7 @@ def map_sampler(m: MapSettings) -> MapSampler | None:
     None for ``movingai`` and for plain random maps of one density (the world generator's own sampler)."""
     if m.kind == "movingai":
         return None
-    density = (
-        tuple(m.static_density) if isinstance(m.static_density, (list, tuple)) else (m.static_density,) * 2
-    )
+    density = as_range(m.static_density)
     if m.kind == "random" and m.size is None and density[0] == density[1]:
         return None
     layout = m.layout
