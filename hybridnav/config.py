@@ -236,6 +236,9 @@ class TrainSettings:
     #: disk: docs/training.md)
     save_replay_buffer: bool = False
     imitation: str | None = None  #: expert for an imitation warm start before PPO (None: from scratch)
+    #: checkpoint whose networks a fresh run starts from (fine-tuning: same algo, model and observation; a
+    #: fresh optimizer, frame 0; a resumed run restores its own checkpoint instead)
+    init_from: str | None = None
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,11 @@ class Algorithm(Protocol):
         """Restore from a checkpoint payload written with :meth:`state_dict`'s entries."""
         ...
 
+    def load_weights(self, payload: dict[str, Any]) -> None:
+        """Load only the networks of a checkpoint payload (``train.init_from``); the optimizer and the
+        schedules stay fresh."""
+        ...
+
 
 def build_algorithm(
     settings: RunSettings, obs_shape: Sequence[int], action_spec: TensorSpec, device: torch.device

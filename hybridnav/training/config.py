@@ -123,6 +123,11 @@ def _check_train(t: TrainSettings) -> None:
         )
     if t.imitation is not None:
         check_choice("train.imitation", t.imitation, EXPERTS)
+        if t.init_from is not None:
+            raise ValueError(
+                f"config keys 'train.imitation' ({t.imitation!r}) and 'train.init_from' ({t.init_from!r}) "
+                "both choose the starting networks; set one of them to null"
+            )
 
 
 def _check_distributed(t: TrainSettings) -> None:

@@ -138,6 +138,10 @@ class DQN:
             "target_updates": getattr(self.target_updater, "counter", 0),  # HardUpdate: steps since a copy
         }
 
+    def load_weights(self, payload: dict[str, Any]) -> None:
+        self.q_net.load_state_dict(payload["model"])
+        self.loss.load_state_dict(payload["target_model"])
+
     def replay_state(self) -> dict[str, Any]:
         """The replay buffer (storage, write position, sampler) as plain tensors and containers."""
         return self.buffer.state_dict()
@@ -146,8 +150,7 @@ class DQN:
         self.buffer.load_state_dict(state)
 
     def load_state_dict(self, payload: dict[str, Any]) -> None:
-        self.q_net.load_state_dict(payload["model"])
-        self.loss.load_state_dict(payload["target_model"])
+        self.load_weights(payload)
         self.optimizer.load_state_dict(payload["optimizer"])
         self.egreedy.load_state_dict(payload["exploration"])
         self.frames_seen = int(payload.get("frames_seen", 0))

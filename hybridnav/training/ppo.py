@@ -324,6 +324,9 @@ class PPO:
         }
 
     def load_state_dict(self, payload: dict[str, Any]) -> None:
+        self.load_weights(payload)
+        self.optimizer.load_state_dict(payload["optimizer"])
+
+    def load_weights(self, payload: dict[str, Any]) -> None:
         self.actor_net.load_state_dict(payload["model"])
         self.critic_net.load_state_dict(payload["critic"])
-        self.optimizer.load_state_dict(payload["optimizer"])

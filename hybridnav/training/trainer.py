@@ -119,6 +119,28 @@ def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: lis
         )
 
 
+def check_init(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[int], path: Path) -> None:
+    """``train.init_from``: the checkpoint's networks must fit this run's: the same observation shape,
+    algo name and ``model`` node (everything else, the maps, rewards, mask and budget, may change).
+    Raises ``ValueError`` naming the file and the keys."""
+    stored_shape = list(payload["obs_shape"])
+    if stored_shape != obs_shape:
+        raise ValueError(
+            f"config key 'train.init_from': cannot start from {path}: its observation shape is "
+            f"{stored_shape}, this config gives {obs_shape} (fov.size / fov.stack differ)"
+        )
+    stored = payload["config"]
+    others = tuple(node for node in set(stored) | set(config) if node != "model")
+    diff = config_differences(stored, config, skip_nodes=others)
+    diff += config_differences(stored, config, keys=("algo.name",))
+    if diff:
+        shown = ", ".join(f"{k}={then!r} (now {now!r})" for k, then, now in diff[:6])
+        raise ValueError(
+            f"config key 'train.init_from': cannot start from {path}: its networks differ from this "
+            f"config's: {shown}"
+        )
+
+
 def _make_collector(
     settings: RunSettings,
     policy: Any,
@@ -192,6 +214,12 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     if plan.path is not None:
         resume = load_checkpoint(plan.path)
         check_resume(resume, config, shape, plan.path)
+    init = None  # train.init_from: the networks a fresh run starts from
+    if t.init_from is not None and resume is None:
+        if not Path(t.init_from).is_file():
+            raise FileNotFoundError(f"config key 'train.init_from': checkpoint file not found: {t.init_from}")
+        init = load_checkpoint(t.init_from)
+        check_init(init, config, shape, Path(t.init_from))
     total_batches = math.ceil(t.total_frames / t.frames_per_batch)  # documented: rounded up
     total_frames = total_batches * t.frames_per_batch
     if resume is not None and int(resume["frames"]) >= total_frames:
@@ -210,7 +238,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
     torch.manual_seed(settings.seed)
     run = _Run(settings, config, shape, run_dir, total_frames, device, worlds)
     try:
-        run.start(resume, plan)
+        run.start(resume, plan, init)
         with StopRequest() as stop:
             log.info(
                 "training %s for %d frames (%d batches of %d) on %s in %s, run dir %s",
@@ -288,9 +316,10 @@ class _Run:
         self.tracker = EpisodeTracker()
         self.run_log: RunLogger | None = None
 
-    def start(self, resume: dict[str, Any] | None, plan: Any) -> None:
-        """Restore a checkpoint (if resuming), open the logger, warm-start by imitation (a fresh run with
-        ``train.imitation``), create the collector."""
+    def start(self, resume: dict[str, Any] | None, plan: Any, init: dict[str, Any] | None = None) -> None:
+        """Restore a checkpoint (if resuming), open the logger, warm-start (a fresh run with
+        ``train.imitation``, or the networks of ``init``, the ``train.init_from`` checkpoint), create the
+        collector."""
         s, t, device = self.settings, self.settings.train, self.device
         env_seed = s.seed
         exact = False  # continue the stored episodes in flight (the checkpoint's run state)
@@ -320,8 +349,11 @@ class _Run:
             self.run_dir, s.logger, self.total_frames, self.progress.frames, t.progress, t.log_every, in_place
         )
         self.run_log.log_config(self.config, ("eval/success_rate", "train/success_rate"))
-        self.warm_start = t.imitation is not None and resume is None
-        if self.warm_start:
+        self.warm_start = (t.imitation is not None or init is not None) and resume is None
+        if init is not None and resume is None:
+            self.algo.load_weights(init)
+            log.info("starting from the networks of %s", t.init_from)
+        elif self.warm_start:
             # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
             tick = time.perf_counter()
             run_log = self.run_log
