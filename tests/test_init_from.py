@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from hybridnav.checkpoint import load_checkpoint
+from hybridnav.training.export import export_model
 
-from conftest import PPO_TINY, TINY_TRAIN, compose_cfg, run_app, small_train
+from conftest import DQN_TINY, PPO_TINY, TINY_TRAIN, compose_cfg, run_app, small_train
 
 
 def _max_diff(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> float:
@@ -84,3 +85,39 @@ def test_a_run_started_from_a_checkpoint_resumes_from_its_own(tiny_run, tmp_path
     )
     assert result.frames == 512
     assert compose_cfg(*TINY_TRAIN).train.get("init_from") is None  # not set unless asked for
+
+
+def test_an_exported_model_gives_the_actor_and_the_critic_starts_fresh(tiny_run, tmp_path):
+    """A model file (``export_model``: the actor only) starts the actor; the critic is fresh and trains
+    alone for ``imitation.critic_warmup_batches`` batches, so the actor is unchanged after them."""
+    model = tmp_path / "model.pt"
+    export_model(tiny_run / "checkpoints" / "last.pt", model)
+    start = load_checkpoint(model)
+    run = small_train(
+        tmp_path / "run", *PPO_TINY, f"train.init_from={model}", "imitation.critic_warmup_batches=2",
+        "train.total_frames=512", "algo.lr=1e-2",
+    )  # fmt: skip
+    tuned = load_checkpoint(run.checkpoint)
+    assert _max_diff(tuned["model"], start["model"]) == 0.0  # two batches of critic warm-up only
+    full = load_checkpoint(tiny_run / "checkpoints" / "last.pt")
+    assert _max_diff(tuned["critic"], full["critic"]) > 1e-3  # not the run's critic: a fresh one
+    # the control: without the warm-up the actor trains from the first batch
+    moved = small_train(
+        tmp_path / "moved", *PPO_TINY, f"train.init_from={model}", "imitation.critic_warmup_batches=0",
+        "train.total_frames=512", "algo.lr=1e-2",
+    )  # fmt: skip
+    assert _max_diff(load_checkpoint(moved.checkpoint)["model"], start["model"]) > 1e-4
+
+
+def test_a_dqn_model_file_starts_the_online_and_the_target_network(tmp_path):
+    first = small_train(tmp_path / "dqn", *DQN_TINY, "algo=dqn")
+    model = tmp_path / "dqn.pt"
+    export_model(first.checkpoint, model)
+    frozen = ("algo=dqn", *DQN_TINY, "algo.lr=1e-12", "train.total_frames=256", f"train.init_from={model}")
+    tuned = load_checkpoint(small_train(tmp_path / "tuned", *frozen).checkpoint)
+    start = load_checkpoint(model)
+    assert _max_diff(tuned["model"], start["model"]) < 1e-6
+    prefix = "target_value_network_params.module.0.module."
+    target = {k.removeprefix(prefix): v for k, v in tuned["target_model"].items() if k.startswith(prefix)}
+    assert target.keys() == start["model"].keys()
+    assert _max_diff(target, start["model"]) < 1e-6  # the target is the model file's network, not a fresh one

@@ -60,9 +60,10 @@ class Algorithm(Protocol):
         """Restore from a checkpoint payload written with :meth:`state_dict`'s entries."""
         ...
 
-    def load_weights(self, payload: dict[str, Any]) -> None:
+    def load_weights(self, payload: dict[str, Any]) -> bool:
         """Load only the networks of a checkpoint payload (``train.init_from``); the optimizer and the
-        schedules stay fresh."""
+        schedules stay fresh. False when the payload lacks the value side (PPO's critic: an exported
+        model holds the actor only), which then starts fresh."""
         ...
 
 

@@ -138,9 +138,13 @@ class DQN:
             "target_updates": getattr(self.target_updater, "counter", 0),  # HardUpdate: steps since a copy
         }
 
-    def load_weights(self, payload: dict[str, Any]) -> None:
+    def load_weights(self, payload: dict[str, Any]) -> bool:
         self.q_net.load_state_dict(payload["model"])
-        self.loss.load_state_dict(payload["target_model"])
+        if "target_model" in payload:
+            self.loss.load_state_dict(payload["target_model"])
+        else:  # an exported model holds the online network only: the target starts as its copy
+            self.loss.target_value_network_params.update_(self.loss.value_network_params.detach())
+        return True
 
     def replay_state(self) -> dict[str, Any]:
         """The replay buffer (storage, write position, sampler) as plain tensors and containers."""

@@ -327,6 +327,9 @@ class PPO:
         self.load_weights(payload)
         self.optimizer.load_state_dict(payload["optimizer"])
 
-    def load_weights(self, payload: dict[str, Any]) -> None:
+    def load_weights(self, payload: dict[str, Any]) -> bool:
         self.actor_net.load_state_dict(payload["model"])
+        if "critic" not in payload:  # an exported model holds the actor only
+            return False
         self.critic_net.load_state_dict(payload["critic"])
+        return True

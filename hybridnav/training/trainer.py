@@ -351,7 +351,8 @@ class _Run:
         self.run_log.log_config(self.config, ("eval/success_rate", "train/success_rate"))
         self.warm_start = (t.imitation is not None or init is not None) and resume is None
         if init is not None and resume is None:
-            self.algo.load_weights(init)
+            if not self.algo.load_weights(init):  # a fresh critic catches up first, as after imitation
+                self.warmup_batches = s.imitation.critic_warmup_batches
             log.info("starting from the networks of %s", t.init_from)
         elif self.warm_start:
             # Imitation warm start: clone the expert into the actor (its own worlds, seed + 20000)
