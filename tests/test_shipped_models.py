@@ -54,7 +54,14 @@ def test_the_shielded_models_say_so_in_their_name():
 @pytest.mark.parametrize("name", ALL)
 def test_shipped_model_runs_in_eval(name, tmp_path):
     policy, config = load_policy(MODELS / name)
-    overrides = ["policy=ppo", f"checkpoint={MODELS / name}", "eval.episodes=4", "eval.num_envs=4"]
+    # at most 300 steps an episode: a timed-out episode on a map=mix canvas would run 64 x 64 steps
+    overrides = [
+        "policy=ppo",
+        f"checkpoint={MODELS / name}",
+        "eval.episodes=4",
+        "eval.num_envs=4",
+        "env.max_steps=300",
+    ]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("eval", overrides=[*overrides, "eval.progress=false", "eval.pool_size=4"])
     result = evaluate(cfg, tmp_path, overrides=overrides, echo=False)

@@ -1,7 +1,7 @@
 """PPO must actually learn: on a small fixed static map it reaches >= 90% greedy success.
 
 Fails when learning is broken (wrong advantages, a sign error in the loss, an optimizer that never
-steps, actions decoupled from observations, ...). 28 batches of 2048 frames at a constant learning rate of
+steps, actions decoupled from observations, ...). 20 batches of 2048 frames at a constant learning rate of
 1e-3, in float32 and in bf16 (whose products are emulated, slowly, on CPUs without bfloat16 instructions).
 """
 
@@ -41,7 +41,7 @@ map
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16 must learn as well to be worth offering
 def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision):
-    frames = 28 * 2048
+    frames = 20 * 2048
     map_file = tmp_path / "tiny.map"
     map_file.write_text(TINY_MAP)
     overrides = [
