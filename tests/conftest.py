@@ -52,6 +52,36 @@ DQN_TINY = [
 ]
 
 
+#: The files whose tests start processes or train for many seconds, the longest first. They are collected
+#: before the others, and the scheduler (``--dist loadfile --no-loadscope-reorder``) hands files out in
+#: collection order, so these start at once on separate workers and the many short files fill in around
+#: them, instead of one long file starting last and running alone.
+LONG_FILES = (
+    "test_distributed.py",
+    "test_train.py",
+    "test_train_learning.py",
+    "test_resume.py",
+    "test_wheel.py",
+    "test_eval_cli.py",
+    "test_experts.py",
+)
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto``: one worker more than CPUs (``--maxprocesses`` caps it). Workers often wait on the
+    processes their tests start (collector workers, torch.distributed shutdowns, submitit jobs polled
+    once a second); the extra worker keeps the CPUs busy meanwhile."""
+    return (os.cpu_count() or 1) + 1
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        name = item.path.name
+        return LONG_FILES.index(name) if name in LONG_FILES else len(LONG_FILES)
+
+    items.sort(key=rank)  # stable: the order inside a file, and of the other files, is kept
+
+
 def compose_cfg(*overrides: str, config_name: str = "config"):
     """The composed root config, exactly as ``train.py`` would see it."""
     with initialize_config_dir(config_dir=str(CONF), version_base=VERSION_BASE):
