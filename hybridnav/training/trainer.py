@@ -98,18 +98,27 @@ def _ignore_stop_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[int], path: Path) -> None:
-    """The checkpoint must come from the same experiment: obs shape, algo, model and every config
-    key outside ``train`` / ``logger``. Raises ``ValueError`` naming the file and the keys."""
+def _check_shape(payload: dict[str, Any], obs_shape: list[int], why: str) -> None:
+    """``why`` (``"cannot resume from <file>"``, ...) when the checkpoint's observation shape is not ours."""
     stored_shape = list(payload["obs_shape"])
     if stored_shape != obs_shape:
         raise ValueError(
-            f"cannot resume from {path}: its observation shape is {stored_shape}, this config gives "
-            f"{obs_shape} (fov.size / fov.stack differ)"
+            f"{why}: its observation shape is {stored_shape}, this config gives {obs_shape} "
+            "(fov.size / fov.stack differ)"
         )
+
+
+def _shown(diff: list[tuple[str, Any, Any]]) -> str:
+    return ", ".join(f"{k}={then!r} (now {now!r})" for k, then, now in diff[:6])
+
+
+def check_resume(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[int], path: Path) -> None:
+    """The checkpoint must come from the same experiment: obs shape, algo, model and every config
+    key outside ``train`` / ``logger``. Raises ``ValueError`` naming the file and the keys."""
+    _check_shape(payload, obs_shape, f"cannot resume from {path}")
     diff = config_differences(payload["config"], config, skip_nodes=RESUMABLE_NODES)
     if diff:
-        shown = ", ".join(f"{k}={then!r} (now {now!r})" for k, then, now in diff[:6])
+        shown = _shown(diff)
         what = "model" if any(k.startswith(("model.", "algo.")) for k, _, _ in diff) else "experiment config"
         more = f" and {len(diff) - 6} more" if len(diff) > 6 else ""
         raise ValueError(
@@ -123,22 +132,14 @@ def check_init(payload: dict[str, Any], config: dict[str, Any], obs_shape: list[
     """``train.init_from``: the checkpoint's networks must fit this run's: the same observation shape,
     algo name and ``model`` node (everything else, the maps, rewards, mask and budget, may change).
     Raises ``ValueError`` naming the file and the keys."""
-    stored_shape = list(payload["obs_shape"])
-    if stored_shape != obs_shape:
-        raise ValueError(
-            f"config key 'train.init_from': cannot start from {path}: its observation shape is "
-            f"{stored_shape}, this config gives {obs_shape} (fov.size / fov.stack differ)"
-        )
+    why = f"config key 'train.init_from': cannot start from {path}"
+    _check_shape(payload, obs_shape, why)
     stored = payload["config"]
     others = tuple(node for node in set(stored) | set(config) if node != "model")
     diff = config_differences(stored, config, skip_nodes=others)
     diff += config_differences(stored, config, keys=("algo.name",))
     if diff:
-        shown = ", ".join(f"{k}={then!r} (now {now!r})" for k, then, now in diff[:6])
-        raise ValueError(
-            f"config key 'train.init_from': cannot start from {path}: its networks differ from this "
-            f"config's: {shown}"
-        )
+        raise ValueError(f"{why}: its networks differ from this config's: {_shown(diff)}")
 
 
 def _make_collector(
