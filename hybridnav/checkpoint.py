@@ -117,14 +117,23 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return write_atomic(path, lambda tmp: torch.save(payload, tmp))
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Load a checkpoint with ``torch.load(weights_only=True)`` (a file can never run code).
+def load_checkpoint(path: str | Path, key: str | None = None) -> dict[str, Any]:
+    """Load a checkpoint with ``torch.load(weights_only=True)`` (a file can never run code). ``key``: the
+    config key that named the file (``checkpoint``, ``train.init_from``), which every error then names.
 
     Raises:
         FileNotFoundError: the file does not exist (message names it).
         ValueError: the file is truncated, not a checkpoint, or lacks required entries (names it).
     """
-    path = Path(path)
+    try:
+        return _load_checkpoint(Path(path))
+    except (FileNotFoundError, ValueError) as err:
+        if key is None:
+            raise
+        raise type(err)(f"config key '{key}': {err}") from err
+
+
+def _load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint file not found: {path}")
     try:

@@ -60,6 +60,13 @@ def test_the_cli_names_the_key_of_a_missing_or_conflicting_start(tiny_run, tmp_p
     )
     assert missing.returncode != 0
     assert "train.init_from" in missing.stderr and "nope.pt" in missing.stderr
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a checkpoint")
+    truncated = run_app(
+        "train.py", *TINY_TRAIN, *PPO_TINY, f"train.init_from={bad}", f"hydra.run.dir={tmp_path}"
+    )
+    assert truncated.returncode != 0
+    assert "config key 'train.init_from'" in truncated.stderr and "bad.pt is truncated" in truncated.stderr
     init = f"train.init_from={tiny_run}/checkpoints/last.pt"
     both = run_app(
         "train.py",

@@ -66,16 +66,14 @@ def load_learned_policy(
         ValueError: the file is truncated or not a hybridnav checkpoint, its model does not match
             its config, or it was trained with an algorithm that ``name`` does not run.
     """
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"config key 'checkpoint': checkpoint file not found: {path}")
+    ckpt = load_checkpoint(path, key="checkpoint")
     try:
-        ckpt = load_checkpoint(path)
         family = ALGORITHMS[ckpt["algo"]].family  # the learned policy that runs it (load_checkpoint checked)
         if family != name:
             raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
         net = network_from_checkpoint(ckpt, path).to(device).eval()
         masked = uses_action_mask(ckpt["config"].get("env") or {})
-    except ValueError as err:  # the loader's messages name the file and what is wrong with it
+    except ValueError as err:  # the messages name the file and what is wrong with it
         raise ValueError(f"config key 'checkpoint': {err}") from err
     if actions == "sample":
         actor = ppo_actor(net, action_spec(device), masked)

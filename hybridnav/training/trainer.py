@@ -217,9 +217,7 @@ def train(cfg: DictConfig | dict[str, Any], run_dir: str | Path, worlds: Worlds 
         check_resume(resume, config, shape, plan.path)
     init = None  # train.init_from: the networks a fresh run starts from
     if t.init_from is not None and resume is None:
-        if not Path(t.init_from).is_file():
-            raise FileNotFoundError(f"config key 'train.init_from': checkpoint file not found: {t.init_from}")
-        init = load_checkpoint(t.init_from)
+        init = load_checkpoint(t.init_from, key="train.init_from")
         check_init(init, config, shape, Path(t.init_from))
     total_batches = math.ceil(t.total_frames / t.frames_per_batch)  # documented: rounded up
     total_frames = total_batches * t.frames_per_batch
@@ -350,8 +348,9 @@ class _Run:
             self.run_dir, s.logger, self.total_frames, self.progress.frames, t.progress, t.log_every, in_place
         )
         self.run_log.log_config(self.config, ("eval/success_rate", "train/success_rate"))
-        self.warm_start = (t.imitation is not None or init is not None) and resume is None
-        if init is not None and resume is None:
+        # a resumed run restores its own checkpoint (train() reads no init_from for it)
+        self.warm_start = resume is None and (t.imitation is not None or init is not None)
+        if init is not None:
             if not self.algo.load_weights(init):  # a fresh critic catches up first, as after imitation
                 self.warmup_batches = s.imitation.critic_warmup_batches
             log.info("starting from the networks of %s", t.init_from)
