@@ -39,6 +39,7 @@ FORMAT_VERSION = 1
 IMPLICIT_DEFAULTS = {
     "env.action_mask": EnvSettings.action_mask,
     "guidance.replan": GuidanceSettings.replan,
+    "guidance.field": GuidanceSettings.field,
     "fov.moving_value": -1.0,
     "algo.anneal_lr": False,
     "algo.ortho_init": PPOSettings.ortho_init,
@@ -46,7 +47,7 @@ IMPLICIT_DEFAULTS = {
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
 #: What a model's inputs mean besides their shape: the actor reads ``"action_mask"`` exactly when it was
 #: trained with one, and the observation's values and guidance change meaning with these keys.
-INPUT_KEYS = ("env.action_mask", "fov.moving_value", "guidance.replan")
+INPUT_KEYS = ("env.action_mask", "fov.moving_value", "guidance.replan", "guidance.field")
 
 
 def config_differences(

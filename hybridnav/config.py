@@ -135,6 +135,11 @@ class GuidanceSettings:
     #: on the goal's distance field) and pay r2 for each new minimum distance to the goal (needs the
     #: guidance on: observe or reward)
     replan: bool = False
+    #: show the goal's static distance field in the guidance channel instead of the path: each cell's
+    #: ``(d(robot) - d(cell)) / (2 (S - 1))`` clipped to [-1, 1] (how much closer to the goal it is), -1 on
+    #: static cells, outside the map and on cells cut off from the goal (needs ``replan``, whose reward
+    #: reads the same field)
+    field: bool = False
 
 
 @dataclass(frozen=True)
@@ -792,6 +797,11 @@ def world_settings(cfg: Any) -> WorldSettings:
         raise ValueError(
             "config key 'guidance.replan' is true but the guidance is off (guidance.observe and "
             "guidance.reward are false): there is no guidance to re-anchor; use guidance=on or replan=false"
+        )
+    if g.field and not (g.replan and g.observe):
+        raise ValueError(
+            f"config key 'guidance.field' is true but guidance.replan={g.replan} and guidance.observe="
+            f"{g.observe}: the distance field is shown in place of the re-anchored path; set both true"
         )
     for key in ("r1", "r2", "r3", "r_collision", "r_terminal"):
         check_number(f"reward.{key}", getattr(r, key))

@@ -19,6 +19,9 @@ of view, in window coordinates centred on the robot (row/col ``S // 2``). Torch 
   away from the path, and a corridor that a visible obstacle blocks is planned around through any
   other opening in view. It reads the goal distance of the window cells, which the robot's own
   observation does not show.
+* ``field_replan`` is the same search with :func:`safe_cells`' rule for the first step (every cell next
+  to a visible obstacle is avoided, as ``fov_replan`` does): it reads nothing the robot's observation
+  does not show with ``guidance.field`` (the window's goal distances, up to their clipping).
 
 Safety: obstacles move at most one cell per step and never enter the robot's cell, so a step onto a
 safe cell, or idling, can never collide with an obstacle the robot sees (and an obstacle it does not
@@ -39,7 +42,7 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 IDLE = 4
 UNREACHABLE = 10_000  # distance of cells a search does not reach
 #: The experts by name: ``policy=<name>`` in eval.py, ``train.imitation=<name>`` in train.py.
-EXPERTS = ("reactive", "fov_replan", "goal_replan")
+EXPERTS = ("reactive", "fov_replan", "goal_replan", "field_replan")
 #: Value offset of :func:`goal_replan_actions`: above every goal distance, so cells the goal reaches
 #: have value ``GOAL_VALUE - distance >= 0``.
 GOAL_VALUE = 1 << 20
@@ -213,9 +216,8 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
         view = obs[:, -2]
         moving = view == env.moving_value
         return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.state().progress)
-    if name == "goal_replan":
+    if name in ("goal_replan", "field_replan"):
         view = obs[:, -2]
-        return goal_replan_actions(
-            view == 1.0, view == env.moving_value, env.window_goal_distance(), env.window_obstacle_reach()
-        )
+        reach = env.window_obstacle_reach() if name == "goal_replan" else None
+        return goal_replan_actions(view == 1.0, view == env.moving_value, env.window_goal_distance(), reach)
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

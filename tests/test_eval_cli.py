@@ -115,7 +115,7 @@ def test_cli_bad_input_exits_with_a_clear_message(tmp_path):
         (
             ("policy=greedy",),
             "error: unknown option policy=greedy (config group 'policy' has: astar, astar_replan, dqn, "
-            "fov_replan, goal_replan, ppo, random, reactive)",
+            "field_replan, fov_replan, goal_replan, ppo, random, reactive)",
         ),
         (("eval.episodes=many",), "error: config key 'eval.episodes' must be an integer, got 'many'"),
     ],

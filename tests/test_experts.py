@@ -12,7 +12,13 @@ from tensordict import TensorDict
 from hybridnav.config import FovSettings
 from hybridnav.env import make_env
 from hybridnav.env.grid_env import DOWN, IDLE, RIGHT, UP
-from hybridnav.evaluation import FovReplanPolicy, GoalReplanPolicy, ReactivePolicy, run_episodes
+from hybridnav.evaluation import (
+    FieldReplanPolicy,
+    FovReplanPolicy,
+    GoalReplanPolicy,
+    ReactivePolicy,
+    run_episodes,
+)
 from hybridnav.experts import (
     UNREACHABLE,
     fov_replan_actions,
@@ -190,7 +196,7 @@ def test_the_window_goal_distance_and_obstacle_reach_match_the_world():
         reach = env.window_obstacle_reach()
 
 
-@pytest.mark.parametrize("policy_cls", [ReactivePolicy, FovReplanPolicy, GoalReplanPolicy])
+@pytest.mark.parametrize("policy_cls", [ReactivePolicy, FovReplanPolicy, GoalReplanPolicy, FieldReplanPolicy])
 def test_experts_never_collide_on_generated_worlds(policy_cls):
     cfg = compose_cfg("map.pool_size=48", "map.prefetch=false", "env.dynamic_density=0.03", "seed=5")
     env = make_env(cfg, num_envs=16)

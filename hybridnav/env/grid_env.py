@@ -80,6 +80,10 @@ class GridNavEnv(EnvBase):
       the same tie-break as the stored P_g, so at the start it is P_g), its first ``2 * (S - 1)`` moves
       wherever they fall in the window; 2 the goal; 0.5 never appears (there is no "reached" part of
       a path that starts at the robot). A robot that leaves P_g is never lost: its path is in view.
+      With ``guidance.field = true`` (which needs ``replan``) the channel shows the goal's static
+      distance field instead of a path: ``(d(robot) - d(cell)) / (2 (S - 1))`` clipped to [-1, 1]
+      for each cell (positive: closer to the goal than the robot), -1 on static cells, outside the map
+      and on cells cut off from the goal; the same in every frame of a robot that does not move.
 
     After a reset all N_t frames equal the first one. Also in every output: ``"success"`` and
     ``"collision"``, bool (N, 1), what ended (or happened in) the last step.
@@ -183,6 +187,7 @@ class GridNavEnv(EnvBase):
         self.moving_value = float(s.fov.moving_value)  # view value of a moving obstacle (MOVING by default)
         self._replan = s.guidance.replan
         self._replan_moves = 2 * (self.fov - 1)  # moves of the re-anchored path walked per frame
+        self._field = s.guidance.field  # show the goal distance field (its scale: _replan_moves)
         self._make_specs()
         self.rng = torch.Generator(device=device)  # all randomness: the pool's draws and the obstacles'
         self.rng.manual_seed(s.seed)
@@ -348,6 +353,9 @@ class GridNavEnv(EnvBase):
             view.masked_fill_(occ[:, : s * s].view(n, s, s), self.moving_value)
         # code: 0 off the path, 1 reached, 2 ahead, 3 goal (the goal is always ahead until the end);
         # compared in the grid's own small dtype, which is much cheaper than promoting to int64
+        if self._field:
+            out[:, 1].copy_(self._field_channel(idx, n))
+            return out
         if self._replan and self.settings.guidance.observe:
             code = self._descent_code(corner, r, c, self._cell_base(env_ids))
             code.masked_fill_(g == path_len.to(g.dtype).unsqueeze(1), 3)
@@ -357,6 +365,15 @@ class GridNavEnv(EnvBase):
             code += g == path_len.to(g.dtype).unsqueeze(1)
         out[:, 1].copy_(self._guide_lut.index_select(0, code.view(-1).to(torch.int64)).view(n, s, s))
         return out
+
+    def _field_channel(self, idx: torch.Tensor, n: int) -> torch.Tensor:
+        """(n, S, S) float32 guidance channel of ``guidance.field`` for the windows whose flat padded cells
+        are ``idx`` (n * S * S,): how much closer to the goal each cell is than the robot (the window's
+        centre), in units of ``2 (S - 1)`` moves, clipped to [-1, 1]; -1 where the distance is -1."""
+        s, h = self.fov, self.half
+        d = self._dist_flat.index_select(0, idx).view(n, s, s).to(torch.float32)
+        gain = (d[:, h : h + 1, h : h + 1] - d).div_(self._replan_moves).clamp_(-1.0, 1.0)
+        return gain.masked_fill_(d < 0, -1.0)
 
     def _descent_code(
         self, corner: torch.Tensor, r: torch.Tensor, c: torch.Tensor, base: torch.Tensor

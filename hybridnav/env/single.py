@@ -50,6 +50,11 @@ class SingleWorld:
         if env.num_envs != 1:
             raise ValueError(f"SingleWorld steps one world, got num_envs={env.num_envs}")
         s = env.settings
+        if s.guidance.field:
+            raise ValueError(
+                "config key 'guidance.field': the single-world env (Gymnasium, SB3) shows the path, not the "
+                "distance field; use the batched GridNavEnv or guidance.field=false"
+            )
         self.env = env
         self.k = env.num_obstacles
         self.stack, self.fov = s.fov.stack, env.fov

@@ -7,6 +7,7 @@ from hybridnav.rollout.metrics import EpisodeRecord, summarize, wilson_interval
 from hybridnav.rollout.policies import (
     AStarFollower,
     AStarReplan,
+    FieldReplanPolicy,
     FovReplanPolicy,
     GoalReplanPolicy,
     LearnedPolicy,
@@ -21,6 +22,7 @@ __all__ = [
     "AStarReplan",
     "FovReplanPolicy",
     "EpisodeRecord",
+    "FieldReplanPolicy",
     "GoalReplanPolicy",
     "EvalSettings",
     "LearnedPolicy",

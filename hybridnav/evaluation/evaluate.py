@@ -41,6 +41,7 @@ from hybridnav.rollout.policies import (
     LEARNED,
     AStarFollower,
     AStarReplan,
+    FieldReplanPolicy,
     FovReplanPolicy,
     GoalReplanPolicy,
     LearnedPolicy,
@@ -93,6 +94,8 @@ def build_policy(name: str, seed: int, device: str) -> Policy:
         return FovReplanPolicy()
     if name == "goal_replan":
         return GoalReplanPolicy()
+    if name == "field_replan":
+        return FieldReplanPolicy()
     if name == "random":
         return RandomPolicy(seed, device=device)
     raise ValueError(f"config key 'policy.name': no classical policy named {name!r}")

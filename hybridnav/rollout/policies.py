@@ -29,7 +29,7 @@ from hybridnav.experts import expert_actions
 from hybridnav.maps.cells import cell_to_rc
 from hybridnav.planning.astar import astar
 
-CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "goal_replan", "random")
+CLASSICAL = ("astar", "astar_replan", "reactive", "fov_replan", "goal_replan", "field_replan", "random")
 #: the learned policies: one per learner family of :data:`~hybridnav.config.ALGORITHMS` (``ppo``
 #: runs ``ppo`` and ``ppo_paper`` checkpoints, ``dqn`` runs ``dqn`` ones)
 LEARNED = tuple(dict.fromkeys(spec.family for spec in ALGORITHMS.values()))
@@ -171,6 +171,17 @@ class GoalReplanPolicy(Policy):
     show), stepping only onto cells no visible obstacle can enter this step."""
 
     name = "goal_replan"
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        return expert_actions(self.name, env, td)
+
+
+class FieldReplanPolicy(Policy):
+    """:class:`GoalReplanPolicy`'s search towards the window cell closest to the goal, stepping only onto
+    cells free of and not next to a visible moving obstacle: it reads the window's static goal distances
+    (what the observation shows with ``guidance.field``) and not the obstacles' routes."""
+
+    name = "field_replan"
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         return expert_actions(self.name, env, td)

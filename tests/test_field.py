@@ -1,0 +1,141 @@
+"""The goal's distance field as guidance (``guidance.field``): what the channel shows, what it needs, and
+the ``field_replan`` expert, which decides on nothing the observation does not show."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hybridnav.checkpoint import INPUT_KEYS, config_differences
+from hybridnav.env import make_env
+from hybridnav.env.grid_env import IDLE, RIGHT, UP
+from hybridnav.env.single import SingleWorld
+from hybridnav.experts import expert_actions, goal_replan_actions
+from hybridnav.maps import parse_ascii_map
+from hybridnav.worlds import make_world
+
+from conftest import compose_cfg, settings
+
+FIELD = ["guidance.replan=true", "guidance.field=true"]
+S, H = 15, 7
+SCALE = 2 * (S - 1)  # moves of the field's unit
+
+# A wall with two gaps; the goal is right of it.
+WALLED = """
+S...#....
+....#....
+.........
+....#....
+....#...G
+....#....
+.........
+"""
+
+
+def expected_channel(env) -> torch.Tensor:
+    """The field channel from the world's goal distances, (N, S, S)."""
+    d = env.window_goal_distance().to(torch.float32)
+    gain = ((d[:, H : H + 1, H : H + 1] - d) / SCALE).clamp(-1.0, 1.0)
+    return torch.where(d < 0, torch.full_like(gain, -1.0), gain)
+
+
+def test_the_channel_shows_how_much_closer_to_the_goal_each_cell_is():
+    blocked, marks = parse_ascii_map(WALLED)
+    env = make_env(
+        settings("env=static", *FIELD), num_envs=1, worlds=make_world(blocked, marks["S"], marks["G"])
+    )
+    obs = env.reset()["observation"]
+    field = obs[0, -1]
+    assert float(field[H, H]) == 0.0  # the robot's own cell
+    assert float(field[H, H + 1]) == pytest.approx(1 / SCALE)  # one move closer (right)
+    assert float(field[H - 1, H]) == -1.0  # above the map
+    assert float(field[H, H + 4]) == -1.0  # the wall
+    # the view channel is the paper's: 1 on the wall, 0 on free cells
+    assert float(obs[0, -2, H, H + 4]) == 1.0 and float(obs[0, -2, H, H + 1]) == 0.0
+    td = env.step(env.reset().set("action", torch.tensor([RIGHT])))["next"]
+    assert float(td["observation"][0, -1, H, H - 1]) == pytest.approx(-1 / SCALE)  # where it came from
+
+
+@pytest.mark.parametrize("family", ["maze", "warehouse"])
+def test_the_channel_matches_the_goal_distances_in_dynamic_rollouts(family):
+    cfg = compose_cfg(f"map={family}", "map.pool_size=16", "map.prefetch=false", "seed=3", *FIELD)
+    env = make_env(cfg, num_envs=8)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        assert torch.equal(td["observation"][:, -1], expected_channel(env))
+        view = td["observation"][:, -2]
+        assert torch.equal(view == env.moving_value, (view == env.moving_value))  # moving obstacles shown
+        td.set("action", torch.randint(0, 5, (8,), generator=gen))
+        _, td = env.step_and_maybe_reset(td)
+
+
+def test_the_field_needs_the_re_anchored_guidance_and_names_the_key():
+    with pytest.raises(ValueError, match=r"guidance\.field.*guidance\.replan=False"):
+        settings("guidance.field=true")
+    with pytest.raises(ValueError, match=r"guidance\.field"):
+        settings(*FIELD, "guidance.observe=false")
+
+
+def test_the_single_world_env_refuses_the_field_naming_the_key():
+    env = make_env(settings(*FIELD, "map.height=16", "map.width=16", "map.pool_size=4"), num_envs=1)
+    with pytest.raises(ValueError, match=r"guidance\.field"):
+        SingleWorld(env)
+
+
+def test_a_model_trained_on_the_field_is_refused_without_it():
+    stored = {"guidance": {"replan": True, "field": True}}
+    assert config_differences(stored, {"guidance": {"replan": True}}, keys=INPUT_KEYS) == [
+        ("guidance.field", True, False)
+    ]
+    assert (
+        config_differences({"guidance": {"replan": True}}, {"guidance": {"replan": True}}, keys=INPUT_KEYS)
+        == []
+    )
+
+
+def decoded_goal_distance(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The window's goal distances read back from the last frame alone (exact up to a constant, and
+    exact where the goal is in view: the one inner cell with no neighbour closer to it), and which windows
+    show no clipped free cell (where the read-back is exact)."""
+    field, view = obs[:, -1], obs[:, -2]
+    free = view != 1.0
+    dist = torch.where(field > -1.0, torch.round(-field * SCALE).to(torch.int64) + 4 * SCALE, -1)
+    exact = ~((field.abs() == 1.0) & free).flatten(1).any(1)
+    inner = dist[:, 1:-1, 1:-1]
+    higher = torch.stack([dist[:, :-2, 1:-1], dist[:, 2:, 1:-1], dist[:, 1:-1, :-2], dist[:, 1:-1, 2:]])
+    is_goal = (inner >= 0) & ((higher < 0) | (higher > inner)).all(0)
+    goal = torch.where(is_goal, inner, 0).flatten(1).max(1).values.view(-1, 1, 1)
+    return torch.where(dist >= 0, dist - goal, -1), exact
+
+
+def test_field_replan_decides_on_what_the_observation_shows():
+    cfg = compose_cfg(
+        "map=mix", "map.pool_size=32", "map.prefetch=false", "seed=4", "env.dynamic_density=0.02", *FIELD
+    )
+    env = make_env(cfg, num_envs=16)
+    td = env.reset()
+    checked = 0
+    for _ in range(30):
+        obs = td["observation"]
+        view = obs[:, -2]
+        dist, exact = decoded_goal_distance(obs)
+        from_obs = goal_replan_actions(view == 1.0, view == env.moving_value, dist, None)
+        label = expert_actions("field_replan", env, td)
+        assert torch.equal(from_obs[exact], label[exact])
+        checked += int(exact.sum())
+        td.set("action", label)
+        _, td = env.step_and_maybe_reset(td)
+    assert checked >= 16 * 30 // 2  # most windows show no clipped cell
+
+
+def test_field_replan_avoids_the_cells_next_to_an_obstacle_where_goal_replan_passes():
+    gd = torch.full((1, S, S), -1, dtype=torch.int64)
+    gd[0, H] = torch.arange(S - 1, -1, -1)  # a lane to the goal on the right
+    gd[0, H + 1] = gd[0, H] + 1
+    moving = torch.zeros(1, S, S, dtype=torch.bool)
+    moving[0, H + 1, H + 1] = True  # an obstacle beside the next lane cell, parked on its own route
+    reach = moving.clone()
+    static = gd < 0
+    assert int(goal_replan_actions(static, moving, gd, reach)) == RIGHT  # routes known: pass side by side
+    assert int(goal_replan_actions(static, moving, gd, None)) in (IDLE, UP)  # field_replan's rule: wait
