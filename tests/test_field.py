@@ -7,11 +7,12 @@ import pytest
 import torch
 
 from hybridnav.checkpoint import INPUT_KEYS, config_differences
-from hybridnav.env import make_env
+from hybridnav.env import GridNavEnv, make_env
 from hybridnav.env.grid_env import IDLE, RIGHT, UP
 from hybridnav.env.single import SingleWorld
 from hybridnav.experts import expert_actions, goal_replan_actions
 from hybridnav.maps import parse_ascii_map
+from hybridnav.training import imitation
 from hybridnav.worlds import make_world
 
 from conftest import compose_cfg, settings
@@ -139,3 +140,23 @@ def test_field_replan_avoids_the_cells_next_to_an_obstacle_where_goal_replan_pas
     static = gd < 0
     assert int(goal_replan_actions(static, moving, gd, reach)) == RIGHT  # routes known: pass side by side
     assert int(goal_replan_actions(static, moving, gd, None)) in (IDLE, UP)  # field_replan's rule: wait
+
+
+def test_imitation_stores_the_field_exactly():
+    world = settings("map.height=20", "map.width=20", "map.pool_size=8", "map.prefetch=false", *FIELD)
+    steps = imitation.storage_steps(world)
+    assert steps == SCALE
+    env = GridNavEnv(world, num_envs=8)
+    first = GridNavEnv(world, num_envs=8).reset()
+    obs, labels, _, _ = imitation._collect(
+        env, "field_replan", None, 64, torch.Generator().manual_seed(0), steps
+    )
+    assert obs.dtype == torch.int8 and labels.shape == (64,)
+    assert torch.equal(obs[:8].float().div_(steps), first.get("observation"))
+    assert obs.float().div_(steps).unique().numel() > 10  # the field's levels survive storage
+
+
+def test_a_moving_value_the_field_storage_cannot_hold_is_refused_naming_the_key():
+    imitation.check_storable(settings(*FIELD))  # 2.0 = 56 / 28
+    with pytest.raises(ValueError, match=r"'fov\.moving_value' must be a multiple of 1/28 .*5\.0"):
+        imitation.check_storable(settings(*FIELD, "fov.moving_value=5.0"))

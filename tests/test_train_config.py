@@ -311,7 +311,7 @@ def test_the_imitation_observation_check_runs_before_any_work(tmp_path):
     before train() writes anything."""
     run = [*TINY_RUN, "algo.minibatch_size=128", "train.imitation=fov_replan", "train.total_frames=256"]
     bad = [*run, "fov.moving_value=0.3"]
-    with pytest.raises(ValueError, match=r"'fov\.moving_value' must be a multiple of 0\.5.*0\.3"):
+    with pytest.raises(ValueError, match=r"'fov\.moving_value' must be a multiple of 1/2 .*0\.3"):
         run_settings(compose_cfg(*bad))
     with pytest.raises(ValueError, match=r"fov\.moving_value"):
         train(compose_cfg(*bad), tmp_path / "run")

@@ -286,7 +286,7 @@ def _check_imitation(
             f"but algo.name is {algo.name!r}"
         )
     if t.imitation is not None:
-        check_storable(world.fov.moving_value)
+        check_storable(world)
 
 
 def _check_recurrent(m: RecurrentSettings, t: TrainSettings, algo: PPOSettings | DQNSettings) -> None:

@@ -8,9 +8,10 @@ gathered so far. PPO then starts from these weights. The states are collected by
 the one that collects PPO's batches, with a policy that writes the expert's label beside the action.
 
 The experts (:mod:`hybridnav.experts`) are tensor programs over the whole batch, so labelling costs
-about as much as stepping the env. Observations are stored as ``int8`` (twice the value: with the
-default values every observation value is a multiple of 0.5 in [-1, 2]; other ``fov.moving_value``
-settings must be multiples of 0.5 too), 1,350 bytes per state for the paper's FOV.
+about as much as stepping the env. Observations are stored exactly as ``int8`` multiples of a step
+(:func:`storage_steps`): twice the value by default, where every observation value is a multiple of 0.5
+in [-1, 2]; ``2 (S - 1)`` times it with ``guidance.field``, whose values are multiples of ``1 / (2 (S - 1))``
+(``fov.moving_value`` must be such a multiple too). 1,350 bytes per state for the paper's FOV.
 """
 
 from __future__ import annotations
@@ -38,14 +39,22 @@ log = logging.getLogger("hybridnav.train")
 IMITATION_SEED_OFFSET = 20_000
 
 
-def check_storable(moving_value: float) -> None:
-    """Observations are stored as int8 halves: ``fov.moving_value`` must be a multiple of 0.5 in [-60, 60]
-    (checked by :func:`hybridnav.training.config.run_settings` before any work when ``train.imitation`` is
-    set)."""
-    if moving_value * 2 != round(moving_value * 2) or abs(moving_value) > 60:
+def storage_steps(world: WorldSettings) -> int:
+    """Stored int8 units per observation unit: 2 (values are multiples of 0.5), or ``2 (S - 1)`` with
+    ``guidance.field`` (its values are multiples of ``1 / (2 (S - 1))``)."""
+    return 2 * (world.fov.size - 1) if world.guidance.field else 2
+
+
+def check_storable(world: WorldSettings) -> None:
+    """Observations are stored as int8 multiples of ``1 / storage_steps(world)``: ``fov.moving_value``
+    must be such a multiple, and every value must fit in [-127, 127] units (checked by
+    :func:`hybridnav.training.config.run_settings` before any work when ``train.imitation`` is set)."""
+    steps, value = storage_steps(world), world.fov.moving_value
+    if value * steps != round(value * steps) or abs(value * steps) > 127 or steps > 127:
         raise ValueError(
-            f"config key 'fov.moving_value' must be a multiple of 0.5 in [-60, 60] for train.imitation "
-            f"(observations are stored as int8 halves), got {moving_value!r}"
+            f"config key 'fov.moving_value' must be a multiple of 1/{steps} in [{-127 / steps:g}, "
+            f"{127 / steps:g}] for train.imitation (observations are stored as int8 multiples of 1/{steps}"
+            f" with fov.size={world.fov.size}, guidance.field={world.guidance.field}), got {value!r}"
         )
 
 
@@ -102,10 +111,11 @@ def _collect(
     learner: nn.Module | None,
     frames: int,
     generator: torch.Generator,
+    steps_per_unit: int = 2,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, dict[str, float]]:
     """``frames`` labelled states (rounded up to whole steps of all envs), collected by TorchRL's
-    collector from a fresh reset of ``env``: (obs int8 (M, C, S, S), labels (M,) long, masks (M, 5) bool
-    or None), in step order (step t's envs before step t + 1's)."""
+    collector from a fresh reset of ``env``: (obs int8 (M, C, S, S) in units of ``1 / steps_per_unit``,
+    labels (M,) long, masks (M, 5) bool or None), in step order (step t's envs before step t + 1's)."""
     n = env.num_envs
     steps = -(-frames // n)
     chunk = _steps_per_batch(steps, n)
@@ -126,7 +136,8 @@ def _collect(
         for _, batch in zip(range(steps // chunk), collector, strict=False):  # range first: no extra batch
             step_major = batch.transpose(0, 1)  # (T, N): the order the states were visited in
             obs = step_major.get("observation")  # (T, N, C, S, S)
-            obs_buf.append((obs * 2).to(torch.int8).reshape(-1, *obs.shape[2:]))
+            stored = (obs * steps_per_unit).round_().to(torch.int8)
+            obs_buf.append(stored.reshape(-1, *obs.shape[2:]))
             label = step_major.get("expert_action").reshape(-1).clone()
             lab_buf.append(label)
             if "action_mask" in batch.keys():
@@ -155,8 +166,10 @@ def _fit(
     epochs: int,
     minibatch: int,
     generator: torch.Generator,
+    steps_per_unit: int = 2,
 ) -> dict[str, float]:
-    """Cross-entropy epochs over the data; returns the last epoch's mean loss and accuracy."""
+    """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
+    the last epoch's mean loss and accuracy."""
     m = labels.shape[0]
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
@@ -166,7 +179,7 @@ def _fit(
         hits.zero_()
         for i in range(0, m, minibatch):
             idx = order[i : i + minibatch]
-            x = obs[idx].float().mul_(0.5)
+            x = obs[idx].float().div_(steps_per_unit)
             logits = masked_scores(net(x), None if masks is None else masks[idx])
             loss = nn.functional.cross_entropy(logits, labels[idx])
             optimizer.zero_grad(set_to_none=True)
@@ -200,7 +213,8 @@ def warm_start(
         raise ValueError(
             f"config key 'train.imitation' must be null or one of {list(EXPERTS)}, got {expert!r}"
         )
-    check_storable(world.fov.moving_value)
+    check_storable(world)
+    steps_per_unit = storage_steps(world)
     env_world = replace(world, seed=seed + IMITATION_SEED_OFFSET)
     if settings.dynamic_density is not None:  # denser traffic: more near encounters per labelled state
         env_world = replace(env_world, env=replace(world.env, dynamic_density=settings.dynamic_density))
@@ -215,7 +229,7 @@ def warm_start(
             tick = time.perf_counter()
             net.eval()
             obs, lab, mask, cstats = _collect(
-                env, expert, None if r == 0 else net, settings.frames_per_round, generator
+                env, expert, None if r == 0 else net, settings.frames_per_round, generator, steps_per_unit
             )
             data_obs.append(obs)
             data_lab.append(lab)
@@ -234,6 +248,7 @@ def warm_start(
                 settings.epochs,
                 settings.minibatch_size,
                 generator,
+                steps_per_unit,
             )
             stats = {
                 "imitation/loss": fit["loss"],
