@@ -368,6 +368,9 @@ LOGGERS: dict[str, type] = {"tensorboard": TensorboardSettings, "csv": CSVSettin
 WANDB_MODES = ("online", "offline", "disabled")
 
 
+IMITATION_TIES = ("first", "any")  #: choices of ``imitation.ties``
+
+
 @dataclass(frozen=True)
 class ImitationSettings:
     """``imitation`` node: how the warm start runs (used only when ``train.imitation`` names an expert)."""
@@ -380,6 +383,9 @@ class ImitationSettings:
     num_envs: int = 256  #: envs stepped together while collecting
     critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
     dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)
+    #: what counts as the expert's answer: ``first`` its own action (the first best move in action order);
+    #: ``any`` every action it rates best (the loss is minus the log of their total probability)
+    ties: str = "first"
 
 
 # ---------------------------------------------------------------------------------------- eval groups

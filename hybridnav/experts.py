@@ -144,6 +144,14 @@ def fov_replan_actions(
         guide_index: (N, S, S) long index of each window cell along the guidance (-1 off it).
         progress: (N,) long highest guidance index reached.
     """
+    return first_best(fov_replan_scores(static, moving, guide_index, progress))
+
+
+def fov_replan_scores(
+    static: torch.Tensor, moving: torch.Tensor, guide_index: torch.Tensor, progress: torch.Tensor
+) -> torch.Tensor:
+    """(N, 5) long scores of :func:`fov_replan_actions` (its arguments): the progress value of each
+    move's cell (below ``-UNREACHABLE`` for an unsafe one) and of the centre for idle."""
     n, s = static.shape[0], static.shape[-1]
     h = s // 2
     ahead = guide_index > progress.view(n, 1, 1)
@@ -151,13 +159,7 @@ def fov_replan_actions(
     value = torch.where(ahead | lost, guide_index, -1)
     passable = ~static & ~moving
     passable[:, h, h] = True  # the robot's own cell
-    field = progress_field(passable, value)
-    cand = _neighbour_values(field)  # (N, 5), idle: the centre
-    ok = _neighbour_values(safe_cells(static, moving))
-    cand[:, :4] = torch.where(ok[:, :4], cand[:, :4], -UNREACHABLE - 1)
-    move_best = cand[:, :4].max(1)
-    improve = (move_best.values > cand[:, IDLE]) & (move_best.values > -UNREACHABLE)
-    return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))
+    return _safe_scores(progress_field(passable, value), safe_cells(static, moving))
 
 
 def goal_replan_actions(
@@ -181,6 +183,14 @@ def goal_replan_actions(
             static cells, outside the map and cut off from the goal).
         reach: (N, S, S) bool cells a moving obstacle may stand on after this step, or None.
     """
+    return first_best(goal_replan_scores(static, moving, goal_dist, reach))
+
+
+def goal_replan_scores(
+    static: torch.Tensor, moving: torch.Tensor, goal_dist: torch.Tensor, reach: torch.Tensor | None = None
+) -> torch.Tensor:
+    """(N, 5) long scores of :func:`goal_replan_actions` (its arguments): ``V`` of each move's cell
+    (below ``-UNREACHABLE`` for an unsafe one) and of the centre for idle."""
     s = static.shape[-1]
     h = s // 2
     # Sources: the goal and the window's edge cells (a route to the goal leaves the window there); any
@@ -192,13 +202,51 @@ def goal_replan_actions(
     passable = ~static & ~moving
     passable[:, h, h] = True
     field = progress_field(passable, value)
+    return _safe_scores(field, safe_cells(static, moving) if reach is None else ~static & ~reach)
+
+
+def _safe_scores(field: torch.Tensor, safe: torch.Tensor) -> torch.Tensor:
+    """(N, 5) ``field`` at the centre's neighbours in action order (idle: the centre), with the moves onto
+    cells not ``safe`` scored below every reachable value."""
     cand = _neighbour_values(field)
-    safe = safe_cells(static, moving) if reach is None else ~static & ~reach
     ok = _neighbour_values(safe)
     cand[:, :4] = torch.where(ok[:, :4], cand[:, :4], -UNREACHABLE - 1)
-    move_best = cand[:, :4].max(1)
+    return cand
+
+
+def _improving(cand: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    move_best = cand[:, :4].max(1)  # the first maximal index on ties
     improve = (move_best.values > cand[:, IDLE]) & (move_best.values > -UNREACHABLE)
+    return move_best, improve
+
+
+def first_best(cand: torch.Tensor) -> torch.Tensor:
+    """(N,) long actions from (N, 5) scores: the first best-scored move (action order) when it beats
+    idling and is reachable, else idle."""
+    move_best, improve = _improving(cand)
     return torch.where(improve, move_best.indices, torch.full_like(move_best.indices, IDLE))
+
+
+def best_set(cand: torch.Tensor) -> torch.Tensor:
+    """(N, 5) bool every action :func:`first_best` could equally have taken: all best-scored moves when
+    they beat idling, else idle alone."""
+    move_best, improve = _improving(cand)
+    moves = (cand[:, :4] == move_best.values.unsqueeze(1)) & improve.unsqueeze(1)
+    return torch.cat([moves, ~improve.unsqueeze(1)], 1)
+
+
+def expert_scores(name: str, env: Any, td: Any) -> torch.Tensor:
+    """(N, 5) long scores of replanning expert ``name`` (``fov_replan``, ``goal_replan`` or
+    ``field_replan``) for a batched env's current state: :func:`first_best` of them is its action."""
+    obs = td.get("observation")
+    view = obs[:, -2]
+    static, moving = view == 1.0, view == env.moving_value
+    if name == "fov_replan":
+        return fov_replan_scores(static, moving, env.window_guidance_index(), env.state().progress)
+    if name in ("goal_replan", "field_replan"):
+        reach = env.window_obstacle_reach() if name == "goal_replan" else None
+        return goal_replan_scores(static, moving, env.window_goal_distance(), reach)
+    raise ValueError(f"no replanning expert named {name!r}")
 
 
 def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
@@ -206,18 +254,22 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
 
     ``td`` is the env's latest output (its ``"observation"``); ``env`` is a
     :class:`hybridnav.env.GridNavEnv` (read for ``moving_value``, ``window_guidance_index()``,
-    ``window_goal_distance()`` and ``state().progress``; duck-typed, so this module stays free of
-    TorchRL).
+    ``window_goal_distance()``, ``window_obstacle_reach()`` and ``state().progress``; duck-typed, so this
+    module stays free of TorchRL).
     """
-    obs = td.get("observation")
     if name == "reactive":
-        return reactive_actions(obs, env.moving_value)
-    if name == "fov_replan":
-        view = obs[:, -2]
-        moving = view == env.moving_value
-        return fov_replan_actions(view == 1.0, moving, env.window_guidance_index(), env.state().progress)
-    if name in ("goal_replan", "field_replan"):
-        view = obs[:, -2]
-        reach = env.window_obstacle_reach() if name == "goal_replan" else None
-        return goal_replan_actions(view == 1.0, view == env.moving_value, env.window_goal_distance(), reach)
+        return reactive_actions(td.get("observation"), env.moving_value)
+    if name in EXPERTS:
+        return first_best(expert_scores(name, env, td))
+    raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")
+
+
+def expert_choices(name: str, env: Any, td: Any) -> torch.Tensor:
+    """(N, 5) bool every action expert ``name`` rates best (:func:`best_set`): its own action
+    (:func:`expert_actions`) is always one of them; ``reactive`` has one per state."""
+    if name == "reactive":
+        action = reactive_actions(td.get("observation"), env.moving_value)
+        return F.one_hot(action, len(MOVES)).bool()
+    if name in EXPERTS:
+        return best_set(expert_scores(name, env, td))
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

@@ -3,6 +3,8 @@ the ``field_replan`` expert, which decides on nothing the observation does not s
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -10,9 +12,10 @@ from hybridnav.checkpoint import INPUT_KEYS, config_differences
 from hybridnav.env import GridNavEnv, make_env
 from hybridnav.env.grid_env import IDLE, RIGHT, UP
 from hybridnav.env.single import SingleWorld
-from hybridnav.experts import expert_actions, goal_replan_actions
+from hybridnav.experts import best_set, expert_actions, first_best, goal_replan_actions, goal_replan_scores
 from hybridnav.maps import parse_ascii_map
 from hybridnav.training import imitation
+from hybridnav.training.config import run_settings
 from hybridnav.worlds import make_world
 
 from conftest import compose_cfg, settings
@@ -160,3 +163,54 @@ def test_a_moving_value_the_field_storage_cannot_hold_is_refused_naming_the_key(
     imitation.check_storable(settings(*FIELD))  # 2.0 = 56 / 28
     with pytest.raises(ValueError, match=r"'fov\.moving_value' must be a multiple of 1/28 .*5\.0"):
         imitation.check_storable(settings(*FIELD, "fov.moving_value=5.0"))
+
+
+def test_the_best_set_holds_every_equally_good_move_and_the_action_is_its_first():
+    gd = torch.full((1, S, S), -1, dtype=torch.int64)
+    rows, cols = torch.meshgrid(torch.arange(S), torch.arange(S), indexing="ij")
+    gd[0] = (rows - 0).abs() + (cols - (S - 1)).abs()  # an open window, the goal up and to the right
+    none = torch.zeros(1, S, S, dtype=torch.bool)
+    scores = goal_replan_scores(none, none, gd, None)
+    assert best_set(scores).tolist() == [[True, False, False, True, False]]  # up and right, not idle
+    assert int(first_best(scores)) == UP
+    moving = none.clone()
+    moving[0, H - 2, H] = True  # an obstacle two cells up: the cell above is next to it
+    scores = goal_replan_scores(none, moving, gd, None)
+    assert (
+        best_set(scores).tolist() == [[False, False, False, True, False]] and int(first_best(scores)) == RIGHT
+    )
+
+
+def test_collected_best_sets_hold_the_experts_action():
+    world = settings("map=mix", "map.pool_size=8", "map.prefetch=false", "env.dynamic_density=0.02", *FIELD)
+    steps = imitation.storage_steps(world)
+    runs = [
+        imitation._collect(
+            GridNavEnv(world, num_envs=8), "field_replan", None, 400, torch.Generator(), steps, c
+        )
+        for c in (False, True)
+    ]
+    (obs, labels, _, _), (obs2, sets, _, _) = runs
+    assert torch.equal(obs, obs2) and sets.shape == (400, 5) and sets.dtype == torch.bool
+    assert sets.gather(1, labels.unsqueeze(1)).all()  # the action is always in its set
+    assert (sets.sum(1) > 1).any()  # and some states have more than one best action
+
+
+def test_a_set_label_pays_for_the_probability_of_the_whole_set():
+    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(6 * S * S, 5))
+    torch.nn.init.zeros_(net[1].weight)
+    torch.nn.init.zeros_(net[1].bias)  # uniform policy: loss log(5 / 2) for a set of two
+    obs = torch.zeros(8, 6, S, S, dtype=torch.int8)
+    sets = torch.zeros(8, 5, dtype=torch.bool)
+    sets[:, UP] = sets[:, RIGHT] = True
+    opt = torch.optim.SGD(net.parameters(), lr=0.0)
+    fit = imitation._fit(net, opt, obs, sets, None, 1, 8, torch.Generator().manual_seed(0))
+    assert fit["loss"] == pytest.approx(math.log(5 / 2), rel=1e-6)
+    opt = torch.optim.Adam(net.parameters(), lr=0.1)
+    fit = imitation._fit(net, opt, obs, sets, None, 30, 8, torch.Generator().manual_seed(0))
+    assert fit["accuracy"] == 1.0 and fit["loss"] < 0.05  # either one of the two is right
+
+
+def test_an_unknown_ties_rule_is_refused_naming_the_key():
+    with pytest.raises(ValueError, match=r"imitation\.ties.*'some'"):
+        run_settings(compose_cfg("train.imitation=field_replan", "imitation.ties=some", *FIELD))

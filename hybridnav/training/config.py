@@ -20,6 +20,7 @@ from typing import Any
 
 from hybridnav.config import (
     ALGORITHMS,
+    IMITATION_TIES,
     LOGGERS,
     MODEL_SCHEMAS,
     PPO_NAMES,
@@ -278,6 +279,7 @@ def _check_imitation(
         check_at_least(f"imitation.{key}", getattr(im, key), 1)
     check_at_least("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
+    check_choice("imitation.ties", im.ties, IMITATION_TIES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)
     if t.imitation is not None and algo.name not in PPO_NAMES:

@@ -26,11 +26,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import Composite
+from torchrl.data import Binary, Composite
 
 from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
-from hybridnav.experts import EXPERTS, expert_actions
+from hybridnav.experts import EXPERTS, IDLE, MOVES, best_set, expert_actions, expert_scores, first_best
 from hybridnav.models.actors import masked_scores
 
 log = logging.getLogger("hybridnav.train")
@@ -74,27 +74,36 @@ class _Labeller(TensorDictModuleBase):
 
     def __init__(self, env: GridNavEnv, expert: str, learner: nn.Module | None, generator: torch.Generator):
         super().__init__()
+        n = env.batch_size
         self.in_keys = (
             ["observation", "action_mask"]
             if "action_mask" in env.observation_spec.keys()
             else ["observation"]
         )
-        self.out_keys = ["action", "expert_action"]
+        self.out_keys = ["action", "expert_action", "expert_choices"]
         self.spec = Composite(
-            action=env.action_spec.clone(), expert_action=env.action_spec.clone(), shape=env.batch_size
+            action=env.action_spec.clone(),
+            expert_action=env.action_spec.clone(),
+            expert_choices=Binary(n=len(MOVES), shape=(*n, len(MOVES)), dtype=torch.bool, device=env.device),
+            shape=n,
         )
         self.env, self.expert, self.learner, self.generator = env, expert, learner, generator
         self.greedy_half = torch.arange(env.num_envs, device=env.device) < env.num_envs // 2
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        label = expert_actions(self.expert, self.env, td)
+        if self.expert == "reactive":
+            label = expert_actions(self.expert, self.env, td)
+            choices = nn.functional.one_hot(label, len(MOVES)).bool()
+        else:  # one search gives the action and every action scored as well
+            scores = expert_scores(self.expert, self.env, td)
+            label, choices = first_best(scores), best_set(scores)
         if self.learner is None:
             action = label
         else:
             logits = masked_scores(self.learner(td.get("observation")), td.get("action_mask", None))
             sampled = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator).squeeze(1)
             action = torch.where(self.greedy_half, logits.argmax(-1), sampled)
-        return td.set("expert_action", label).set("action", action)
+        return td.set("expert_action", label).set("expert_choices", choices).set("action", action)
 
 
 def _steps_per_batch(steps: int, num_envs: int) -> int:
@@ -112,10 +121,12 @@ def _collect(
     frames: int,
     generator: torch.Generator,
     steps_per_unit: int = 2,
+    choices: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, dict[str, float]]:
     """``frames`` labelled states (rounded up to whole steps of all envs), collected by TorchRL's
     collector from a fresh reset of ``env``: (obs int8 (M, C, S, S) in units of ``1 / steps_per_unit``,
-    labels (M,) long, masks (M, 5) bool or None), in step order (step t's envs before step t + 1's)."""
+    labels (M,) long expert actions, or with ``choices`` (M, 5) bool the sets of actions it rates best,
+    masks (M, 5) bool or None), in step order (step t's envs before step t + 1's)."""
     n = env.num_envs
     steps = -(-frames // n)
     chunk = _steps_per_batch(steps, n)
@@ -139,7 +150,9 @@ def _collect(
             stored = (obs * steps_per_unit).round_().to(torch.int8)
             obs_buf.append(stored.reshape(-1, *obs.shape[2:]))
             label = step_major.get("expert_action").reshape(-1).clone()
-            lab_buf.append(label)
+            lab_buf.append(
+                step_major.get("expert_choices").reshape(-1, len(MOVES)).clone() if choices else label
+            )
             if "action_mask" in batch.keys():
                 mask_buf.append(step_major.get("action_mask").reshape(label.shape[0], -1).clone())
             agree += int((step_major.get("action").reshape(-1) == label).sum())
@@ -169,7 +182,8 @@ def _fit(
     steps_per_unit: int = 2,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
-    the last epoch's mean loss and accuracy."""
+    the last epoch's mean loss and accuracy. With (M, 5) bool ``labels`` (sets of best actions) the loss
+    is minus the log of the set's total probability and a hit is a greedy action in the set."""
     m = labels.shape[0]
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
@@ -181,12 +195,23 @@ def _fit(
             idx = order[i : i + minibatch]
             x = obs[idx].float().div_(steps_per_unit)
             logits = masked_scores(net(x), None if masks is None else masks[idx])
-            loss = nn.functional.cross_entropy(logits, labels[idx])
+            target = labels[idx]
+            if target.dim() == 2:  # a set of equally good actions: maximise its total probability
+                if masks is not None:  # of the allowed ones (idle, never masked, when none is)
+                    target = target & masks[idx]
+                    target[:, IDLE] |= ~target.any(1)
+                loss = (logits.logsumexp(-1) - logits.masked_fill(~target, -torch.inf).logsumexp(-1)).mean()
+            else:
+                loss = nn.functional.cross_entropy(logits, target)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             loss_sum += loss.detach() * idx.numel()
-            hits += (logits.detach().argmax(-1) == labels[idx]).sum()
+            greedy = logits.detach().argmax(-1)
+            if target.dim() == 2:
+                hits += target.gather(1, greedy.unsqueeze(1)).sum()
+            else:
+                hits += (greedy == target).sum()
     return {"loss": float(loss_sum) / m, "accuracy": float(hits) / m}
 
 
@@ -229,7 +254,13 @@ def warm_start(
             tick = time.perf_counter()
             net.eval()
             obs, lab, mask, cstats = _collect(
-                env, expert, None if r == 0 else net, settings.frames_per_round, generator, steps_per_unit
+                env,
+                expert,
+                None if r == 0 else net,
+                settings.frames_per_round,
+                generator,
+                steps_per_unit,
+                choices=settings.ties == "any",
             )
             data_obs.append(obs)
             data_lab.append(lab)
