@@ -7,6 +7,7 @@ import math
 
 import pytest
 import torch
+from torchrl.envs.utils import check_env_specs
 
 from hybridnav.checkpoint import INPUT_KEYS, config_differences
 from hybridnav.env import GridNavEnv, make_env
@@ -214,3 +215,12 @@ def test_a_set_label_pays_for_the_probability_of_the_whole_set():
 def test_an_unknown_ties_rule_is_refused_naming_the_key():
     with pytest.raises(ValueError, match=r"imitation\.ties.*'some'"):
         run_settings(compose_cfg("train.imitation=field_replan", "imitation.ties=some", *FIELD))
+
+
+@pytest.mark.parametrize("num_envs", [1, 16])
+def test_check_env_specs_with_the_field(num_envs):
+    env = make_env(
+        settings("map=warehouse", "map.pool_size=16", "map.prefetch=false", *FIELD), num_envs=num_envs
+    )
+    check_env_specs(env, seed=0)
+    env.rollout(40, break_when_any_done=False)
