@@ -76,20 +76,21 @@ fi
 if has layouts_classical; then  # the map families (test seed) and the MovingAI maps: the local replanners
   for fam in maze rooms warehouse; do
     M="map=$fam eval.episodes=200 eval.pool_size=200"
-    for p in astar_replan fov_replan goal_replan; do
+    for p in astar_replan fov_replan goal_replan field_replan; do
       $E $M policy=$p hydra.run.dir=results/layouts/$fam/$p
     done
   done
+  $E map=random policy=field_replan hydra.run.dir=results/layouts/random50/field_replan
   for f in data/movingai/*.map; do
     n=$(basename "$f" .map)
     M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
-    for p in fov_replan goal_replan; do
+    for p in fov_replan goal_replan field_replan; do
       $E $M policy=$p hydra.run.dir=results/layouts/movingai/$n/$p
     done
   done
 fi
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
-  for m in hybrid_layouts hybrid_layouts_shielded; do
+  for m in hybrid_layouts hybrid_layouts_shielded hybrid_field_shielded; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for f in data/movingai/*.map; do
       n=$(basename "$f" .map)

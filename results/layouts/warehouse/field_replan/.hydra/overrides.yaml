@@ -1,0 +1,5 @@
+- eval.progress=false
+- map=warehouse
+- eval.episodes=200
+- eval.pool_size=200
+- policy=field_replan
