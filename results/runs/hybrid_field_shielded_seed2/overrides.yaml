@@ -1,0 +1,2 @@
+- +experiment=hybrid_field_shielded
+- seed=2
