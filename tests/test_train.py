@@ -97,7 +97,13 @@ def test_dynamic_env_without_guidance(tmp_path):
     run = tmp_path / "run"
     small_train(run, "env=dynamic", "guidance=off", *PPO_TINY, "env.dynamic_density=0.03")
     cfg = load_checkpoint(run / "checkpoints" / "last.pt")["config"]
-    assert cfg["guidance"] == {"name": "off", "observe": False, "reward": False, "replan": False}
+    assert cfg["guidance"] == {
+        "name": "off",
+        "observe": False,
+        "reward": False,
+        "replan": False,
+        "field": False,
+    }
     assert cfg["env"]["dynamic_density"] == 0.03
     assert TRAIN_TAGS <= set(scalar_tags(run))
 

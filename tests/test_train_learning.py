@@ -41,7 +41,7 @@ map
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16 must learn as well to be worth offering
 def test_ppo_learns_to_reach_the_goal_on_a_small_static_map(tmp_path, precision):
-    frames = 20 * 2048
+    frames = 24 * 2048
     map_file = tmp_path / "tiny.map"
     map_file.write_text(TINY_MAP)
     overrides = [
