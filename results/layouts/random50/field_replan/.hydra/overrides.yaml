@@ -1,0 +1,3 @@
+- eval.progress=false
+- map=random
+- policy=field_replan
