@@ -264,12 +264,13 @@ def expert_actions(name: str, env: Any, td: Any) -> torch.Tensor:
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")
 
 
-def expert_choices(name: str, env: Any, td: Any) -> torch.Tensor:
-    """(N, 5) bool every action expert ``name`` rates best (:func:`best_set`): its own action
-    (:func:`expert_actions`) is always one of them; ``reactive`` has one per state."""
+def expert_label(name: str, env: Any, td: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """Expert ``name``'s (N,) long actions (:func:`expert_actions`) and (N, 5) bool every action it rates
+    best (:func:`best_set`; ``reactive`` has one per state), from one search."""
     if name == "reactive":
         action = reactive_actions(td.get("observation"), env.moving_value)
-        return F.one_hot(action, len(MOVES)).bool()
+        return action, F.one_hot(action, len(MOVES)).bool()
     if name in EXPERTS:
-        return best_set(expert_scores(name, env, td))
+        scores = expert_scores(name, env, td)
+        return first_best(scores), best_set(scores)
     raise ValueError(f"no expert named {name!r} (known: {list(EXPERTS)})")

@@ -30,7 +30,7 @@ from torchrl.data import Binary, Composite
 
 from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
-from hybridnav.experts import EXPERTS, IDLE, MOVES, best_set, expert_actions, expert_scores, first_best
+from hybridnav.experts import EXPERTS, IDLE, MOVES, expert_label
 from hybridnav.models.actors import masked_scores
 
 log = logging.getLogger("hybridnav.train")
@@ -91,12 +91,7 @@ class _Labeller(TensorDictModuleBase):
         self.greedy_half = torch.arange(env.num_envs, device=env.device) < env.num_envs // 2
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        if self.expert == "reactive":
-            label = expert_actions(self.expert, self.env, td)
-            choices = nn.functional.one_hot(label, len(MOVES)).bool()
-        else:  # one search gives the action and every action scored as well
-            scores = expert_scores(self.expert, self.env, td)
-            label, choices = first_best(scores), best_set(scores)
+        label, choices = expert_label(self.expert, self.env, td)
         if self.learner is None:
             action = label
         else:
