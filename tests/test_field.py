@@ -19,22 +19,11 @@ from hybridnav.training import imitation
 from hybridnav.training.config import run_settings
 from hybridnav.worlds import make_world
 
-from conftest import compose_cfg, settings
+from conftest import WALLED, compose_cfg, settings
 
 FIELD = ["guidance.replan=true", "guidance.field=true"]
 S, H = 15, 7
 SCALE = 2 * (S - 1)  # moves of the field's unit
-
-# A wall with two gaps; the goal is right of it.
-WALLED = """
-S...#....
-....#....
-.........
-....#....
-....#...G
-....#....
-.........
-"""
 
 
 def expected_channel(env) -> torch.Tensor:

@@ -17,23 +17,11 @@ from hybridnav.env.grid_env import DOWN, GOAL, IDLE, LEFT, PATH_AHEAD, PATH_DONE
 from hybridnav.maps import parse_ascii_map
 from hybridnav.worlds import dist_dtype, generate_worlds, make_world
 
-from conftest import compose_cfg, settings
+from conftest import WALLED, compose_cfg, settings
 
 R1, R2, RT, RC = -1.0, 10.0, 100.0, -100.0
 REPLAN = ["env=static", "guidance.replan=true"]
 MOVES = {(-1, 0): UP, (1, 0): DOWN, (0, -1): LEFT, (0, 1): RIGHT}
-
-# A wall with two gaps: from the start (distance 12) the upper gap is shorter, from the lower rows
-# the lower one.
-WALLED = """
-S...#....
-....#....
-.........
-....#....
-....#...G
-....#....
-.........
-"""
 
 
 def bfs_distances(blocked: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
