@@ -56,12 +56,13 @@ def test_the_channel_matches_the_goal_distances_in_dynamic_rollouts(family):
     env = make_env(cfg, num_envs=8)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
+    obstacles_seen = False
     for _ in range(40):
         assert torch.equal(td["observation"][:, -1], expected_channel(env))
-        view = td["observation"][:, -2]
-        assert torch.equal(view == env.moving_value, (view == env.moving_value))  # moving obstacles shown
+        obstacles_seen |= bool((td["observation"][:, -2] == env.moving_value).any())
         td.set("action", torch.randint(0, 5, (8,), generator=gen))
         _, td = env.step_and_maybe_reset(td)
+    assert obstacles_seen  # the view channel still shows the moving obstacles beside the field
 
 
 def test_the_field_needs_the_re_anchored_guidance_and_names_the_key():
