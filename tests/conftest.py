@@ -8,7 +8,9 @@ import importlib
 import io
 import logging
 import os
+import signal
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,10 +81,18 @@ LONG_FILES = (
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
-    """``-n auto``: one worker more than CPUs (``--maxprocesses`` caps it). Workers often wait on the
-    processes their tests start (collector workers, torch.distributed shutdowns, submitit jobs polled
-    once a second); the extra worker keeps the CPUs busy meanwhile."""
-    return (os.cpu_count() or 1) + 1
+    """``-n auto``: one worker per CPU (``--maxprocesses`` caps it)."""
+    return os.cpu_count() or 1
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """An xdist worker computes on one thread, and so do the processes its tests start: the workers
+    share the CPUs already, and more compute threads than CPUs only spin against each other."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = "1"
+        import torch
+
+        torch.set_num_threads(1)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -182,3 +192,76 @@ def run_app(script: str, *args: str, env: dict[str, str] | None = None) -> AppRu
 def small_cfg():
     """A quick dynamic config: small pool, paper map size."""
     return compose_cfg("map.pool_size=16")
+
+
+def child_processes() -> list[int]:
+    """Live (not zombie) child processes of this process, read from /proc, multiprocessing's resource
+    tracker left out (it serves this process, not one run)."""
+    children = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes()
+        except OSError:  # gone meanwhile
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, ...
+        if int(fields[1]) == os.getpid() and fields[0] != "Z" and b"resource_tracker" not in cmdline:
+            children.append(int(entry))
+    return children
+
+
+class SignalOnLogLine(logging.Handler):
+    """Sends ``sig`` to this process when the training loop logs the line that starts with ``prefix``;
+    with ``job=True`` also to the children this process started since the handler was made (a
+    collector's workers), as a scheduler signals every process of a job. ``signalled`` lists them,
+    ``survivors`` those still alive half a second later (a process that does not ignore or handle the
+    signal is dead by then)."""
+
+    def __init__(self, sig: int, prefix: str, job: bool = False) -> None:
+        super().__init__()
+        self.sig, self.prefix, self.job, self.sent = sig, prefix, job, False
+        self.before = set(child_processes()) if job else set()
+        self.signalled: list[int] = []
+        self.survivors: list[int] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not self.sent and record.getMessage().startswith(self.prefix):
+            self.sent = True
+            if self.job:
+                self.signalled = [pid for pid in child_processes() if pid not in self.before]
+                for pid in self.signalled:
+                    os.kill(pid, self.sig)
+                time.sleep(0.5)
+                self.survivors = sorted(set(self.signalled) & set(child_processes()))
+            os.kill(os.getpid(), self.sig)
+
+
+def _ignored(signum: int, frame: object) -> None:
+    """A handler that does nothing (unlike ``SIG_IGN``, not inherited by child processes)."""
+
+
+@contextlib.contextmanager
+def signal_on_log_line(sig: int, prefix: str, job: bool = False):
+    """A :class:`SignalOnLogLine` on the ``hybridnav.train`` logger for the ``with`` block, while this
+    process ignores ``sig`` (so a run that does not handle it would go on to its end). With ``job=True``
+    it ignores it through a Python handler, not ``SIG_IGN``: processes started meanwhile would inherit
+    ``SIG_IGN`` and so ignore the signal whether or not the code under test makes them."""
+    trigger = SignalOnLogLine(sig, prefix, job)
+    logger = logging.getLogger("hybridnav.train")
+    previous = signal.signal(sig, _ignored if job else signal.SIG_IGN)
+    logger.addHandler(trigger)
+    try:
+        yield trigger
+    finally:
+        logger.removeHandler(trigger)
+        signal.signal(sig, previous)
+
+
+def wait_until_gone(pids: list[int], timeout: float = 30.0) -> list[int]:
+    """Wait until none of ``pids`` is a live child of this process; the ones still alive after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while (left := sorted(set(pids) & set(child_processes()))) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return left

@@ -5,13 +5,10 @@ job script is checked up to submission."""
 from __future__ import annotations
 
 import logging
-import os
 import pickle
 import signal
 import socket
-import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,7 +21,7 @@ from hybridnav.training import train
 from hybridnav.training.config import run_settings
 from hybridnav.training.distributed import JOB_NAME, submitit_parameters, worker_executor
 
-from conftest import PPO_TINY, TINY_TRAIN, compose_cfg, run_app
+from conftest import PPO_TINY, TINY_TRAIN, compose_cfg, run_app, signal_on_log_line, wait_until_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 # TINY_TRAIN's three batches of 256 frames from two workers of 8 envs each, on 10x10 maps.
@@ -254,52 +251,19 @@ def test_a_port_in_use_is_an_error_before_any_world(tmp_path):
     assert not (tmp_path / "checkpoints").exists()
 
 
-def _group_members(pgid: int) -> list[int]:
-    """Live (not zombie) processes of process group ``pgid``, read from /proc."""
-    members = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            stat = Path(f"/proc/{entry}/stat").read_text()
-        except OSError:  # gone meanwhile
-            continue
-        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, pgrp, ...
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            members.append(int(entry))
-    return members
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_workers_survive_sigterm_and_are_shut_down(tmp_path):
     """SIGTERM to the whole job: the workers ignore it, the trainer finishes the batch, writes last.pt,
-    shuts the workers down and exits 143, and no process of the run is left behind."""
+    shuts the workers down and exits 143, and none of the workers is left behind (train.py's app in
+    this process; the signal reaches it and its workers while the loop logs its first batch)."""
     run = tmp_path / "run"
-    cmd = [sys.executable, "train.py", *TINY, "train.total_frames=100000000", f"hydra.run.dir={run}"]
-    proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
-    )
-    pgid = proc.pid  # a new session: the run and its workers form process group pgid
-    lines = []
-    try:
-        deadline = time.monotonic() + 180
-        for line in proc.stdout:  # wait until the loop runs (workers started, handlers installed)
-            lines.append(line)
-            if "frames 256/" in line or time.monotonic() > deadline:
-                break
-        workers = [p for p in _group_members(pgid) if p != proc.pid]
-        os.killpg(pgid, signal.SIGTERM)  # as a scheduler does: the whole job, workers included
-        rest, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(pgid, signal.SIGKILL)
-            proc.wait()
-    out = "".join(lines) + rest
-    assert len(workers) >= 2, f"expected the collector's worker processes, found {workers}\n{out[-3000:]}"
-    assert proc.returncode == 143, out[-3000:]
+    with signal_on_log_line(signal.SIGTERM, "frames 256/", job=True) as trigger:
+        app = run_app("train.py", *TINY, "train.total_frames=100000000", f"hydra.run.dir={run}")
+    out = app.stdout + app.stderr
+    assert len(trigger.signalled) >= 2, f"expected the collector's worker processes, got {trigger.signalled}"
+    assert trigger.survivors == sorted(trigger.signalled), "a worker died of the signal"
+    assert app.returncode == 143, out[-3000:]
     ck = load_checkpoint(run / "checkpoints" / "last.pt")
     assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
-    deadline = time.monotonic() + 30
-    while (left := _group_members(pgid)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not left, f"processes of the run still alive after it exited: {left}"
+    left = wait_until_gone(trigger.signalled)
+    assert not left, f"worker processes still alive after the run ended: {left}"

@@ -9,8 +9,7 @@ import os
 import re
 import shutil
 import signal
-import subprocess
-import sys
+import threading
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from hybridnav.env import GridNavEnv
 from hybridnav.training import run_state, train
 from hybridnav.training.config import run_settings
 
-from conftest import compose_cfg, settings
+from conftest import compose_cfg, run_app, settings
 
 # 20 x 20 maps, a pool of 8 worlds replaced every 16 episodes (so checkpoints hold in-flight worlds of
 # earlier pools), 8 envs, 256-frame batches: a few seconds per run.
@@ -293,25 +292,26 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_ends_as_the_unint
     sweep = tmp_path / "sweep"
     overrides = [*RUN, *PPO, "algo.anneal_lr=true", "train.total_frames=2048", "train.eval_every=1024",
                  "train.checkpoint_every=1024", "train.log_every=256"]  # fmt: skip
-    cmd = [sys.executable, "train.py", "-m", "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"]
-    proc = subprocess.Popen([*cmd, *overrides], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
+    task: list[int] = []
+
+    def signal_the_job() -> None:  # what Slurm sends signal_delay_s before the time limit
         deadline = time.monotonic() + 180
-        task = []
-        while time.monotonic() < deadline and proc.poll() is None:
+        while time.monotonic() < deadline:
             logs = list(sweep.glob("*/train.log"))
             if logs and "frames 256/" in logs[0].read_text():  # the job's loop runs
-                task = _pids_running("submitit.core._submit", str(sweep))
-                break
+                task.extend(_pids_running("submitit.core._submit", str(sweep)))
+                if len(task) == 1:
+                    os.kill(task[0], signal.SIGUSR2)
+                return
             time.sleep(0.05)
-        assert len(task) == 1, f"expected the one job process, found {task}"
-        os.kill(task[0], signal.SIGUSR2)  # what Slurm sends signal_delay_s before the time limit
-        out, _ = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, out.decode()[-3000:]
+
+    watcher = threading.Thread(target=signal_the_job, daemon=True)
+    watcher.start()
+    # train.py's multirun in this process; submitit starts the job (and the requeued job) as processes
+    app = run_app("train.py", "-m", "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}", *overrides)
+    watcher.join()
+    assert len(task) == 1, f"expected the one job process, found {task}"
+    assert app.returncode == 0, (app.stdout + app.stderr)[-3000:]
     (job,) = [p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")]
     log_text = (job / "train.log").read_text()
     assert "SIGUSR2: checkpoint written; handing the job to the scheduler's requeue" in log_text

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -26,7 +24,9 @@ from conftest import (
     compose_cfg,
     compose_eval,
     run_app,
+    signal_on_log_line,
     small_train,
+    wait_until_gone,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -239,19 +239,6 @@ def test_bad_cli_values_fail_before_training(tmp_path):
     assert not (tmp_path / "f" / "checkpoints").exists()
 
 
-class SignalOnLogLine(logging.Handler):
-    """Sends ``sig`` to this process when the training loop logs the line that starts with ``prefix``."""
-
-    def __init__(self, sig: int, prefix: str) -> None:
-        super().__init__()
-        self.sig, self.prefix, self.sent = sig, prefix, False
-
-    def emit(self, record: logging.LogRecord) -> None:
-        if not self.sent and record.getMessage().startswith(self.prefix):
-            self.sent = True
-            os.kill(os.getpid(), self.sig)
-
-
 @pytest.mark.parametrize(
     "sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGUSR2, 140)], ids=lambda x: str(x)
 )
@@ -261,16 +248,9 @@ def test_a_stop_signal_writes_a_loadable_checkpoint(tmp_path, sig, code):
     signal arrives while the loop logs its first batch)."""
     run = tmp_path / "run"
     total = 256 * 8
-    trigger = SignalOnLogLine(sig, "frames 256/")
-    logger = logging.getLogger("hybridnav.train")
-    previous = signal.signal(sig, signal.SIG_IGN)  # unhandled by the trainer, the run would go on to the end
-    logger.addHandler(trigger)
-    try:
-        overrides = [*TINY_TRAIN, *PPO_TINY, f"train.total_frames={total}", f"hydra.run.dir={run}"]
+    overrides = [*TINY_TRAIN, *PPO_TINY, f"train.total_frames={total}", f"hydra.run.dir={run}"]
+    with signal_on_log_line(sig, "frames 256/") as trigger:
         app = run_app("train.py", *overrides)
-    finally:
-        logger.removeHandler(trigger)
-        signal.signal(sig, previous)
     out = app.stdout + app.stderr
     assert trigger.sent
     assert app.returncode == code, out[-3000:]
@@ -281,31 +261,14 @@ def test_a_stop_signal_writes_a_loadable_checkpoint(tmp_path, sig, code):
     assert not [p for p in os.listdir(run / "checkpoints") if p.endswith(".tmp")]
 
 
-def _group_members(pgid: int) -> list[int]:
-    """Live (not zombie) processes of process group ``pgid``, read from /proc."""
-    members = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            stat = Path(f"/proc/{entry}/stat").read_text()
-        except OSError:  # gone meanwhile
-            continue
-        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, pgrp, ...
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            members.append(int(entry))
-    return members
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
     """A scheduler's SIGTERM goes to every process of the job: the MultiSyncCollector's workers ignore
-    it, the trainer finishes the batch, writes last.pt, shuts the workers down and exits 143, and no
-    process of the run is left behind."""
+    it, the trainer finishes the batch, writes last.pt, shuts the workers down and exits 143, and none of
+    the workers is left behind (train.py's app in this process; the signal reaches it and its workers
+    while the loop logs its first batch)."""
     run = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "train.py",
+    overrides = [
         *TINY_TRAIN,
         *PPO_TINY,
         "train.collector=multi",
@@ -314,34 +277,17 @@ def test_multi_collector_workers_survive_sigterm_and_are_shut_down(tmp_path):
         "train.total_frames=100000000",
         f"hydra.run.dir={run}",
     ]
-    proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
-    )
-    pgid = proc.pid  # a new session: the run and its workers form process group pgid
-    lines = []
-    try:
-        deadline = time.monotonic() + 180
-        for line in proc.stdout:  # wait until the loop runs (workers started, handlers installed)
-            lines.append(line)
-            if "frames 256/" in line or time.monotonic() > deadline:
-                break
-        workers = [p for p in _group_members(pgid) if p != proc.pid]
-        os.killpg(pgid, signal.SIGTERM)  # as a scheduler does: the whole job, workers included
-        rest, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(pgid, signal.SIGKILL)
-            proc.wait()
-    out = "".join(lines) + rest
-    assert len(workers) >= 2, f"expected the collector's worker processes, found {workers}\n{out[-3000:]}"
-    assert proc.returncode == 143, out[-3000:]
+    with signal_on_log_line(signal.SIGTERM, "frames 256/", job=True) as trigger:
+        app = run_app("train.py", *overrides)
+    out = app.stdout + app.stderr
+    assert len(trigger.signalled) >= 2, f"expected the collector's worker processes, got {trigger.signalled}"
+    assert trigger.survivors == sorted(trigger.signalled), "a worker died of the signal"
+    assert app.returncode == 143, out[-3000:]
     assert "SIGTERM" in out
     ck = load_checkpoint(run / "checkpoints" / "last.pt")
     assert 256 <= ck["frames"] < 100_000_000 and ck["frames"] % 256 == 0
-    deadline = time.monotonic() + 30
-    while (left := _group_members(pgid)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not left, f"processes of the run still alive after it exited: {left}"
+    left = wait_until_gone(trigger.signalled)
+    assert not left, f"worker processes still alive after the run ended: {left}"
 
 
 def test_resume_reads_missing_keys_as_their_implicit_defaults():

@@ -148,6 +148,15 @@ class RunCollector(DistributedCollector):
                 job.cancel(check=False)
             raise
 
+    def shutdown(self, timeout: float | None = None) -> None:
+        """TorchRL's shutdown, after telling each worker's weight-receiver thread to stop. Without that
+        message the thread waits on the store for its next instruction while the worker's shutdown
+        joins it with a 5 s timeout, so every worker would take 5 s more to end."""
+        if not getattr(self, "_shutdown", False):
+            for scheme in (self._weight_sync_schemes or {}).values():
+                scheme._send_instruction("stop")  # what the receiver thread ends on
+        super().shutdown(timeout)
+
 
 def make_distributed_collector(
     settings: RunSettings,
