@@ -1,7 +1,7 @@
 """PPO must actually learn: on a small fixed static map it reaches >= 90% greedy success.
 
 Fails when learning is broken (wrong advantages, a sign error in the loss, an optimizer that never
-steps, actions decoupled from observations, ...). 20 batches of 2048 frames at a constant learning rate of
+steps, actions decoupled from observations, ...). 24 batches of 2048 frames at a constant learning rate of
 1e-3, in float32 and in bf16 (whose products are emulated, slowly, on CPUs without bfloat16 instructions).
 """
 
