@@ -90,7 +90,7 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
   done
 fi
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
-  for m in hybrid_layouts hybrid_layouts_shielded hybrid_field_shielded; do
+  for m in hybrid_layouts hybrid_layouts_shielded hybrid_field hybrid_field_shielded; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for f in data/movingai/*.map; do
       n=$(basename "$f" .map)
