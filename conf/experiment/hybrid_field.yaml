@@ -1,16 +1,22 @@
 # @package _global_
-# The learned planner on the goal's distance field: hybrid_layouts' recipe (the map-family mixture, MLP 256,
-# static mask, 6 DAgger rounds) with the guidance channel showing the static goal distance field
-# (guidance.field, re-anchored reward) and the field_replan teacher, which reads only what that channel and
-# the view show; then 1M frames of PPO.
-# `python train.py +experiment=hybrid_field`.
+# The learned planner on the goal's distance field: hybrid_layouts' recipe (the map-family mixture, the
+# static mask) with the guidance channel showing the static goal distance field (guidance.field,
+# re-anchored reward), cloned from the field_replan teacher, which reads only what that channel and the
+# view show: an MLP 512 wide, 8 DAgger rounds of 200k states, 4 epochs after each. The one PPO batch that
+# follows trains only the critic (imitation.critic_warmup_batches): PPO on the re-anchored reward lowered
+# the in-training eval of every field warm start it continued. `python train.py +experiment=hybrid_field`.
 defaults:
   - hybrid_layouts
 experiment: hybrid_field
 guidance:
   replan: true
   field: true
+model:
+  hidden: 512
+imitation:
+  rounds: 8
+  epochs: 4
 train:
   imitation: field_replan
-  total_frames: 1000000
+  total_frames: 8192
   eval_every: 250000
