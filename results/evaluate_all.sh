@@ -31,7 +31,11 @@ if has noguid50; then  # Table I row 2: dynamic worlds, no guidance
 fi
 if has dynamic100; then  # 100x100 random maps (1 % moving obstacles = 100), never trained on
   M="map.height=100 map.width=100 eval.episodes=200 eval.pool_size=200"
-  $E $R $M policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/dynamic100/hybrid
+  for m in hybrid hybrid_field hybrid_field_shielded; do
+    $E $R $M policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic100/$m
+  done
+  M2="map.height=200 map.width=200 eval.episodes=32 eval.pool_size=32 eval.num_envs=32"  # hybrid.pt: speed
+  $E $R $M2 policy=ppo checkpoint=models/hybrid_field.pt hydra.run.dir=results/dynamic200/hybrid_field
   $E $M policy=astar_replan hydra.run.dir=results/dynamic100/astar_replan
   $E $M policy=astar hydra.run.dir=results/dynamic100/astar
 fi
