@@ -1,2 +1,3 @@
 - +experiment=hybrid_field_shielded
 - seed=2
+- train.progress=lines
