@@ -43,9 +43,10 @@ SEED = 424242  # worlds no shipped model trained on
 
 
 def make_env(size: int, stored: dict[str, Any], num_envs: int) -> GridNavEnv:
-    """``num_envs`` envs on random ``size`` x ``size`` maps: the checkpoint's env config (``stored``)
-    with the map size of the row, seeded :data:`SEED`."""
-    overrides = [f"map.height={size}", f"map.width={size}"]
+    """``num_envs`` envs on random ``size`` x ``size`` maps with the default densities (whatever map and
+    traffic the checkpoint trained on; the rest of its env config, ``stored``, stays), seeded
+    :data:`SEED`."""
+    overrides = ["map=random", f"map.height={size}", f"map.width={size}", "env.dynamic_density=0.01"]
     composed = OmegaConf.to_container(compose(overrides, config_name="eval"), resolve=True)
     resolved = merge_env_config(composed, stored, overrides)  # type: ignore[arg-type]
     resolved["seed"] = SEED

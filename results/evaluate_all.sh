@@ -9,7 +9,8 @@ cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
 sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts}")
 sections=(${sections[@]})
-# Learned models are scored on the worlds named here, whatever map and traffic they were trained on.
+# Learned models are scored on the worlds named here, whatever map and traffic they were trained on
+# (hybrid.pt was trained on the map-family mixture: without $R it would be scored on that mixture).
 R="map=random env.dynamic_density=0.01"
 has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
 
@@ -31,20 +32,21 @@ if has noguid50; then  # Table I row 2: dynamic worlds, no guidance
 fi
 if has dynamic100; then  # 100x100 random maps (1 % moving obstacles = 100), never trained on
   M="map.height=100 map.width=100 eval.episodes=200 eval.pool_size=200"
-  for m in hybrid hybrid_field hybrid_field_shielded; do
+  for m in hybrid_random hybrid hybrid_shielded; do
     $E $R $M policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic100/$m
   done
-  M2="map.height=200 map.width=200 eval.episodes=32 eval.pool_size=32 eval.num_envs=32"  # hybrid.pt: speed
-  $E $R $M2 policy=ppo checkpoint=models/hybrid_field.pt hydra.run.dir=results/dynamic200/hybrid_field
+  M2="map.height=200 map.width=200 eval.episodes=32 eval.pool_size=32 eval.num_envs=32"
+  $E $R $M2 policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/dynamic200/hybrid
   $E $M policy=astar_replan hydra.run.dir=results/dynamic100/astar_replan
   $E $M policy=astar hydra.run.dir=results/dynamic100/astar
 fi
-if has movingai; then  # the eight real MovingAI maps, never trained on
+if has movingai; then  # the eight real MovingAI maps, never trained on: the models trained on random maps
   for f in data/movingai/*.map; do
     n=$(basename "$f" .map)
     M="map=movingai map.path=$f eval.episodes=100 eval.pool_size=100"
-    $E $M env.dynamic_density=0.01 policy=ppo checkpoint=models/hybrid.pt hydra.run.dir=results/movingai/$n/hybrid
-    $E $M policy=ppo checkpoint=models/hybrid_shielded.pt hydra.run.dir=results/movingai/$n/hybrid_shielded
+    $E $M env.dynamic_density=0.01 policy=ppo checkpoint=models/hybrid_random.pt \
+      hydra.run.dir=results/movingai/$n/hybrid_random
+    $E $M policy=ppo checkpoint=models/hybrid_random_shielded.pt hydra.run.dir=results/movingai/$n/hybrid_random_shielded
     $E $M policy=astar_replan hydra.run.dir=results/movingai/$n/astar_replan
   done
 fi
@@ -55,7 +57,7 @@ if has speed; then  # decision time per step vs map size (G2RL's argument)
     $E $M policy=astar_replan hydra.run.dir=results/speed/${s}x${s}/astar_replan
   done
 fi
-if has ablations; then  # scored after hybrid.pt's MovingAI breakdown was seen: not counted toward targets
+if has ablations; then  # scored after hybrid_random.pt's MovingAI breakdown was seen: not counted toward targets
   m=hybrid_dense_imitation
   $E policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/ablations/dynamic50/$m
   for f in data/movingai/*.map; do
@@ -65,13 +67,14 @@ if has ablations; then  # scored after hybrid.pt's MovingAI breakdown was seen: 
   done
 fi
 if has sweeps; then  # success against the densities: one multirun per policy and key (docs/results.md)
-  for sw in "dynamic_density env.dynamic_density=0.005,0.01,0.02,0.03,0.05 200" \
-    "static_density map.static_density=0.1,0.2,0.3 100"; do
-    read -r name values n <<< "$sw"
-    for p in astar astar_replan fov_replan hybrid_paper hybrid; do
+  for sw in "dynamic_density map=random env.dynamic_density=0.005,0.01,0.02,0.03,0.05 200" \
+    "static_density map=random env.dynamic_density=0.01 map.static_density=0.1,0.2,0.3 100"; do
+    name=${sw%% *} n=${sw##* }  # the sweep's name, its episodes, and the keys between them
+    values=${sw#"$name "} values=${values% "$n"}
+    for p in astar astar_replan fov_replan hybrid_paper hybrid_random hybrid; do
       case $p in hybrid*) pol="policy=ppo checkpoint=models/$p.pt" ;; *) pol="policy=$p" ;; esac
       rm -rf "results/sweeps/$name/$p"
-      $E -m $pol "$values" eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
+      python eval.py -m eval.progress=false $pol $values eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
     done
     python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
       --readme docs/results.md --section "sweep_$name"
@@ -94,7 +97,7 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
   done
 fi
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
-  for m in hybrid_layouts hybrid_layouts_shielded hybrid_field hybrid_field_shielded; do
+  for m in hybrid_layouts hybrid_layouts_shielded hybrid hybrid_shielded; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for f in data/movingai/*.map; do
       n=$(basename "$f" .map)
@@ -106,10 +109,11 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
     done
     $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
-  for m in hybrid hybrid_shielded; do  # the models trained on random maps, on the families
+  for m in hybrid_random hybrid_random_shielded; do  # the models trained on random maps alone
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for fam in maze rooms warehouse; do
       $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
     done
+    $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
 fi

@@ -1,20 +1,22 @@
 # @package _global_
-# models/hybrid.pt: the learned hybrid planner on random maps. Imitation of the fov_replan expert (6 DAgger
-# rounds of 200k states), then 1M frames of PPO (Adam 1e-4, annealed); the MLP with a 256-wide hidden layer
-# and the static action mask. `python train.py +experiment=hybrid`.
+# models/hybrid.pt: the learned planner for real layouts. hybrid_layouts' recipe (the map-family mixture,
+# the static mask) with the guidance channel showing the static goal distance field (guidance.field,
+# re-anchored reward), cloned from the field_replan teacher, which reads only what that channel and the
+# view show: an MLP 512 wide, 8 DAgger rounds of 200k states, 4 epochs after each. The one PPO batch that
+# follows trains only the critic (imitation.critic_warmup_batches): PPO on the re-anchored reward lowered
+# the in-training eval of every field warm start it continued. `python train.py +experiment=hybrid`.
+defaults:
+  - hybrid_layouts
 experiment: hybrid
-seed: 1
-env:
-  action_mask: static
+guidance:
+  replan: true
+  field: true
 model:
-  hidden: 256
-algo:
-  lr: 1.0e-4
-train:
-  imitation: fov_replan
-  total_frames: 1000000
-  eval_every: 250000
-  num_threads: 1
+  hidden: 512
 imitation:
-  rounds: 6
-  epochs: 3
+  rounds: 8
+  epochs: 4
+train:
+  imitation: field_replan
+  total_frames: 8192
+  eval_every: 250000

@@ -1,12 +1,8 @@
 # @package _global_
-# models/hybrid_shielded.pt: the learned planner with the shield action mask (moves next to a visible
-# moving obstacle are masked), warm-started by imitation of fov_replan.
+# models/hybrid_shielded.pt: hybrid's recipe with the shield action mask (moves onto or next to a visible
+# moving obstacle are masked). `python train.py +experiment=hybrid_shielded`.
+defaults:
+  - hybrid
 experiment: hybrid_shielded
-seed: 1
 env:
   action_mask: shield
-train:
-  imitation: fov_replan
-  total_frames: 1000000
-  eval_every: 250000
-  num_threads: 1

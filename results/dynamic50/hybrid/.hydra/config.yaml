@@ -3,10 +3,29 @@ map:
   height: 50
   width: 50
   static_density: 0.2
+  size: null
+  layout:
+    corridor: 2
+    room: 8
+    door: 1
+    extra_doors: 0.5
+    shelf_length: 10
+    shelf_depth: 2
+    aisle: 1
+    margin: 3
+  mix:
+    weights:
+      random: 1.0
+      maze: 1.0
+      rooms: 1.0
+      warehouse: 1.0
+    densities: {}
   path: null
   pool_size: 1024
   pool_reuse: 1
   prefetch: true
+  prefetch_thread: false
+  workers: null
 env:
   name: dynamic
   dynamic_density: 0.01
@@ -19,6 +38,7 @@ guidance:
   observe: true
   reward: true
   replan: false
+  field: false
 reward:
   r1: -1.0
   r2: 10.0
@@ -28,7 +48,7 @@ reward:
 fov:
   size: 15
   stack: 3
-  moving_value: -1.0
+  moving_value: 2.0
 policy:
   name: ppo
 checkpoint: models/hybrid.pt

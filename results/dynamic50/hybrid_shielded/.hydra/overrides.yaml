@@ -1,3 +1,5 @@
 - eval.progress=false
+- map=random
+- env.dynamic_density=0.01
 - policy=ppo
 - checkpoint=models/hybrid_shielded.pt

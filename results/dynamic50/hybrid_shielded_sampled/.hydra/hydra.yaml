@@ -3,7 +3,7 @@ hydra:
     dir: results/dynamic50/hybrid_shielded_sampled
   sweep:
     dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${policy.name}
+    subdir: ${hybridnav_sweep_dirname:${hydra:job.num}}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
   sweeper:
@@ -114,13 +114,15 @@ hydra:
     - hydra.mode=RUN
     task:
     - eval.progress=false
+    - map=random
+    - env.dynamic_density=0.01
     - policy=ppo
     - checkpoint=models/hybrid_shielded.pt
     - eval.actions=sample
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=models/hybrid_shielded.pt,eval.actions=sample,eval.progress=false,policy=ppo
+    override_dirname: checkpoint=models/hybrid_shielded.pt,env.dynamic_density=0.01,eval.actions=sample,eval.progress=false,map=random,policy=ppo
     id: ???
     num: ???
     config_name: eval
@@ -134,18 +136,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/evalwt
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/evalwt/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/evalwt/results/dynamic50/hybrid_shielded_sampled
+    output_dir: /work/main/results/dynamic50/hybrid_shielded_sampled
     choices:
       policy: ppo
       fov: paper

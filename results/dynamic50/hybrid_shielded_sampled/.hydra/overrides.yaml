@@ -1,4 +1,6 @@
 - eval.progress=false
+- map=random
+- env.dynamic_density=0.01
 - policy=ppo
 - checkpoint=models/hybrid_shielded.pt
 - eval.actions=sample

@@ -113,13 +113,13 @@ hydra:
     - hydra.sweep.dir=results/sweeps/dynamic_density/hybrid
     - hydra.mode=MULTIRUN
     task:
+    - eval.progress=false
     - policy=ppo
     - checkpoint=models/hybrid.pt
     - map=random
     - env.dynamic_density=0.005,0.01,0.02,0.03,0.05
     - eval.episodes=200
     - eval.pool_size=200
-    - eval.progress=false
   job:
     name: eval
     chdir: null
@@ -137,12 +137,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt/layouts
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt/layouts/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
@@ -207,6 +207,7 @@ guidance:
   observe: true
   reward: true
   replan: false
+  field: false
 reward:
   r1: -1.0
   r2: 10.0
@@ -216,7 +217,7 @@ reward:
 fov:
   size: 15
   stack: 3
-  moving_value: -1.0
+  moving_value: 2.0
 policy:
   name: ppo
 checkpoint: models/hybrid.pt

@@ -113,14 +113,14 @@ hydra:
     - hydra.sweep.dir=results/sweeps/static_density/hybrid
     - hydra.mode=MULTIRUN
     task:
+    - eval.progress=false
     - policy=ppo
     - checkpoint=models/hybrid.pt
     - map=random
-    - map.static_density=0.1,0.2,0.3
     - env.dynamic_density=0.01
+    - map.static_density=0.1,0.2,0.3
     - eval.episodes=100
     - eval.pool_size=100
-    - eval.progress=false
   job:
     name: eval
     chdir: null
@@ -138,12 +138,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt/layouts
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt/layouts/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
@@ -208,6 +208,7 @@ guidance:
   observe: true
   reward: true
   replan: false
+  field: false
 reward:
   r1: -1.0
   r2: 10.0
@@ -217,7 +218,7 @@ reward:
 fov:
   size: 15
   stack: 3
-  moving_value: -1.0
+  moving_value: 2.0
 policy:
   name: ppo
 checkpoint: models/hybrid.pt

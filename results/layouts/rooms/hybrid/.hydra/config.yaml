@@ -38,6 +38,7 @@ guidance:
   observe: true
   reward: true
   replan: false
+  field: false
 reward:
   r1: -1.0
   r2: 10.0

@@ -1,4 +1,6 @@
 - eval.progress=false
+- map=random
+- env.dynamic_density=0.01
 - map.height=100
 - map.width=100
 - eval.episodes=32

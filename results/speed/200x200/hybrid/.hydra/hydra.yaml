@@ -3,7 +3,7 @@ hydra:
     dir: results/speed/200x200/hybrid
   sweep:
     dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${policy.name}
+    subdir: ${hybridnav_sweep_dirname:${hydra:job.num}}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
   sweeper:
@@ -114,6 +114,8 @@ hydra:
     - hydra.mode=RUN
     task:
     - eval.progress=false
+    - map=random
+    - env.dynamic_density=0.01
     - map.height=200
     - map.width=200
     - eval.episodes=32
@@ -124,7 +126,7 @@ hydra:
   job:
     name: eval
     chdir: null
-    override_dirname: checkpoint=models/hybrid.pt,eval.episodes=32,eval.num_envs=32,eval.pool_size=32,eval.progress=false,map.height=200,map.width=200,policy=ppo
+    override_dirname: checkpoint=models/hybrid.pt,env.dynamic_density=0.01,eval.episodes=32,eval.num_envs=32,eval.pool_size=32,eval.progress=false,map.height=200,map.width=200,map=random,policy=ppo
     id: ???
     num: ???
     config_name: eval
@@ -138,18 +140,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/evalwt
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/evalwt/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/evalwt/results/speed/200x200/hybrid
+    output_dir: /work/main/results/speed/200x200/hybrid
     choices:
       policy: ppo
       fov: paper

@@ -38,6 +38,7 @@ guidance:
   observe: true
   reward: true
   replan: false
+  field: false
 reward:
   r1: -1.0
   r2: 10.0
@@ -47,7 +48,7 @@ reward:
 fov:
   size: 15
   stack: 3
-  moving_value: -1.0
+  moving_value: 2.0
 policy:
   name: ppo
 checkpoint: models/hybrid.pt

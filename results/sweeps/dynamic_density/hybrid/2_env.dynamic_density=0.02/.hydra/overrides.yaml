@@ -1,7 +1,7 @@
+- eval.progress=False
 - policy=ppo
 - checkpoint=models/hybrid.pt
 - map=random
 - env.dynamic_density=0.02
 - eval.episodes=200
 - eval.pool_size=200
-- eval.progress=False

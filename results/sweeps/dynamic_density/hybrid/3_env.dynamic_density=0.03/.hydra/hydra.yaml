@@ -113,13 +113,13 @@ hydra:
     - hydra.sweep.dir=results/sweeps/dynamic_density/hybrid
     - hydra.mode=MULTIRUN
     task:
+    - eval.progress=False
     - policy=ppo
     - checkpoint=models/hybrid.pt
     - map=random
     - env.dynamic_density=0.03
     - eval.episodes=200
     - eval.pool_size=200
-    - eval.progress=False
   job:
     name: eval
     chdir: null
@@ -137,18 +137,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt/layouts
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt/layouts/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/wt/layouts/results/sweeps/dynamic_density/hybrid/3_env.dynamic_density=0.03
+    output_dir: /work/main/results/sweeps/dynamic_density/hybrid/3_env.dynamic_density=0.03
     choices:
       policy: ppo
       fov: paper

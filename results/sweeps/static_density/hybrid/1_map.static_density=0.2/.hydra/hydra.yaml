@@ -113,14 +113,14 @@ hydra:
     - hydra.sweep.dir=results/sweeps/static_density/hybrid
     - hydra.mode=MULTIRUN
     task:
+    - eval.progress=False
     - policy=ppo
     - checkpoint=models/hybrid.pt
     - map=random
-    - map.static_density=0.2
     - env.dynamic_density=0.01
+    - map.static_density=0.2
     - eval.episodes=100
     - eval.pool_size=100
-    - eval.progress=False
   job:
     name: eval
     chdir: null
@@ -138,18 +138,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt/layouts
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt/layouts/conf
+    - path: /work/main/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/wt/layouts/results/sweeps/static_density/hybrid/1_map.static_density=0.2
+    output_dir: /work/main/results/sweeps/static_density/hybrid/1_map.static_density=0.2
     choices:
       policy: ppo
       fov: paper

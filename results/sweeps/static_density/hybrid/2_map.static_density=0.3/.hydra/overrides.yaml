@@ -1,8 +1,8 @@
+- eval.progress=False
 - policy=ppo
 - checkpoint=models/hybrid.pt
 - map=random
-- map.static_density=0.3
 - env.dynamic_density=0.01
+- map.static_density=0.3
 - eval.episodes=100
 - eval.pool_size=100
-- eval.progress=False

@@ -1,9 +1,0 @@
-- eval.progress=false
-- map=random
-- env.dynamic_density=0.01
-- map.height=100
-- map.width=100
-- eval.episodes=200
-- eval.pool_size=200
-- policy=ppo
-- checkpoint=models/hybrid_field_shielded.pt

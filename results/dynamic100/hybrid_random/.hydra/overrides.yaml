@@ -1,0 +1,7 @@
+- eval.progress=false
+- map.height=100
+- map.width=100
+- eval.episodes=200
+- eval.pool_size=200
+- policy=ppo
+- checkpoint=models/hybrid_random.pt

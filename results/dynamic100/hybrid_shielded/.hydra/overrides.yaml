@@ -1,0 +1,9 @@
+- eval.progress=false
+- map=random
+- env.dynamic_density=0.01
+- map.height=100
+- map.width=100
+- eval.episodes=200
+- eval.pool_size=200
+- policy=ppo
+- checkpoint=models/hybrid_shielded.pt

@@ -1,0 +1,10 @@
+- eval.progress=false
+- map=random
+- env.dynamic_density=0.01
+- map.height=200
+- map.width=200
+- eval.episodes=32
+- eval.pool_size=32
+- eval.num_envs=32
+- policy=ppo
+- checkpoint=models/hybrid.pt

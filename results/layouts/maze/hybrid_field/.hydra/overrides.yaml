@@ -1,7 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=models/hybrid_field.pt
-- env.dynamic_density=0.01
-- map=maze
-- eval.episodes=200
-- eval.pool_size=200

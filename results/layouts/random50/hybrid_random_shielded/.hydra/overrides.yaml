@@ -1,0 +1,3 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid_random_shielded.pt

@@ -1,7 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=models/hybrid_field_shielded.pt
-- env.dynamic_density=0.01
-- map=rooms
-- eval.episodes=200
-- eval.pool_size=200

@@ -1,0 +1,7 @@
+- eval.progress=false
+- map=movingai
+- map.path=data/movingai/den312d.map
+- eval.episodes=100
+- eval.pool_size=100
+- policy=ppo
+- checkpoint=models/hybrid_random_shielded.pt

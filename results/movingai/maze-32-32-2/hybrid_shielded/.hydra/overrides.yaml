@@ -1,7 +1,0 @@
-- eval.progress=false
-- map=movingai
-- map.path=data/movingai/maze-32-32-2.map
-- eval.episodes=100
-- eval.pool_size=100
-- policy=ppo
-- checkpoint=models/hybrid_shielded.pt

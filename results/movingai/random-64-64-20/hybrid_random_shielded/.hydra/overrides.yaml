@@ -1,0 +1,7 @@
+- eval.progress=false
+- map=movingai
+- map.path=data/movingai/random-64-64-20.map
+- eval.episodes=100
+- eval.pool_size=100
+- policy=ppo
+- checkpoint=models/hybrid_random_shielded.pt

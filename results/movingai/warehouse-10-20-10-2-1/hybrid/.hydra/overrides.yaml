@@ -1,7 +1,0 @@
-- eval.progress=false
-- map=movingai
-- map.path=data/movingai/warehouse-10-20-10-2-1.map
-- eval.episodes=100
-- eval.pool_size=100
-- policy=ppo
-- checkpoint=models/hybrid.pt

@@ -1,6 +1,0 @@
-- +experiment=hybrid_field
-- model.hidden=512
-- imitation.rounds=8
-- imitation.epochs=4
-- train.total_frames=8192
-- train.progress=lines

@@ -1,5 +1,0 @@
-- +experiment=hybrid_field_shielded
-- model.hidden=256
-- imitation.rounds=6
-- imitation.epochs=3
-- train.total_frames=1000000

@@ -1,3 +1,0 @@
-- +experiment=hybrid_field_shielded
-- seed=2
-- train.progress=lines

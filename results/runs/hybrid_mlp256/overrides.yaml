@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- model.hidden=256
+- imitation.rounds=6
+- imitation.epochs=3
+- train.total_frames=1000000

@@ -1,0 +1,3 @@
+- +experiment=hybrid
+- seed=2
+- train.progress=lines

@@ -1,0 +1,3 @@
+- +experiment=hybrid_shielded
+- seed=2
+- train.progress=lines

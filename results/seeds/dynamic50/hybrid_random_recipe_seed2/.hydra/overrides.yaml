@@ -1,0 +1,3 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=outputs/hybrid_random_seed2/checkpoints/best.pt

@@ -1,3 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=outputs/hybrid_seed2/checkpoints/best.pt

@@ -1,8 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=outputs/hybrid_field_shielded_seed2/checkpoints/best.pt
-- env.dynamic_density=0.01
-- map=movingai
-- map.path=data/movingai/den312d.map
-- eval.episodes=100
-- eval.pool_size=100

@@ -1,5 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=outputs/hybrid_field_shielded_seed2/checkpoints/best.pt
-- env.dynamic_density=0.01
-- map=random

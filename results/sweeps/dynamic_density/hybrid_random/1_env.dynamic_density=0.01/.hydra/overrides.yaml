@@ -1,0 +1,7 @@
+- policy=ppo
+- checkpoint=models/hybrid_random.pt
+- map=random
+- env.dynamic_density=0.01
+- eval.episodes=200
+- eval.pool_size=200
+- eval.progress=False

@@ -1,0 +1,8 @@
+- policy=ppo
+- checkpoint=models/hybrid_random.pt
+- map=random
+- map.static_density=0.2
+- env.dynamic_density=0.01
+- eval.episodes=100
+- eval.pool_size=100
+- eval.progress=False
