@@ -152,6 +152,7 @@ def test_hybridnav_eval_runs_a_shipped_model_by_name_with_a_multirun(installed):
         "eval.episodes=3",
         "eval.num_envs=3",
         "eval.progress=false",
+        "map=random",  # the models trained on the map mixture, whose map sizes exceed a 10 x 10 canvas
         *SMALL_MAP,
         "hydra.sweep.dir=sweep",
     )
