@@ -32,7 +32,7 @@ import torch
 from omegaconf import OmegaConf
 
 from hybridnav.compose import compose
-from hybridnav.config import world_settings
+from hybridnav.config import EnvSettings, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation import load_learned_policy
 from hybridnav.evaluation.settings import merge_env_config
@@ -46,7 +46,8 @@ def make_env(size: int, stored: dict[str, Any], num_envs: int) -> GridNavEnv:
     """``num_envs`` envs on random ``size`` x ``size`` maps with the default densities (whatever map and
     traffic the checkpoint trained on; the rest of its env config, ``stored``, stays), seeded
     :data:`SEED`."""
-    overrides = ["map=random", f"map.height={size}", f"map.width={size}", "env.dynamic_density=0.01"]
+    density = EnvSettings.dynamic_density
+    overrides = ["map=random", f"map.height={size}", f"map.width={size}", f"env.dynamic_density={density}"]
     composed = OmegaConf.to_container(compose(overrides, config_name="eval"), resolve=True)
     resolved = merge_env_config(composed, stored, overrides)  # type: ignore[arg-type]
     resolved["seed"] = SEED

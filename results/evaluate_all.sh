@@ -7,6 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
+EM="python eval.py -m eval.progress=false"  # a multirun: Hydra takes -m before the overrides
 sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts}")
 sections=(${sections[@]})
 # Learned models are scored on the worlds named here, whatever map and traffic they were trained on
@@ -67,14 +68,13 @@ if has ablations; then  # scored after hybrid_random.pt's MovingAI breakdown was
   done
 fi
 if has sweeps; then  # success against the densities: one multirun per policy and key (docs/results.md)
-  for sw in "dynamic_density map=random env.dynamic_density=0.005,0.01,0.02,0.03,0.05 200" \
-    "static_density map=random env.dynamic_density=0.01 map.static_density=0.1,0.2,0.3 100"; do
-    name=${sw%% *} n=${sw##* }  # the sweep's name, its episodes, and the keys between them
-    values=${sw#"$name "} values=${values% "$n"}
+  for sw in "dynamic_density 200 map=random env.dynamic_density=0.005,0.01,0.02,0.03,0.05" \
+    "static_density 100 $R map.static_density=0.1,0.2,0.3"; do
+    read -r name n values <<< "$sw"  # the sweep's name, its episodes per point, its keys
     for p in astar astar_replan fov_replan hybrid_paper hybrid_random hybrid; do
       case $p in hybrid*) pol="policy=ppo checkpoint=models/$p.pt" ;; *) pol="policy=$p" ;; esac
       rm -rf "results/sweeps/$name/$p"
-      python eval.py -m eval.progress=false $pol $values eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
+      $EM $pol $values eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
     done
     python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
       --readme docs/results.md --section "sweep_$name"
