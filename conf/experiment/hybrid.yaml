@@ -2,7 +2,7 @@
 # models/hybrid.pt: the learned planner for real layouts. hybrid_layouts' recipe (the map-family mixture,
 # the static mask) with the guidance channel showing the static goal distance field (guidance.field,
 # re-anchored reward), cloned from the field_replan teacher, which reads only what that channel and the
-# view show: an MLP 512 wide, 8 DAgger rounds of 200k states, 4 epochs after each. The one PPO batch that
+# view show: an MLP 512 wide, 12 DAgger rounds of 200k states, 4 epochs after each. The one PPO batch that
 # follows trains only the critic (imitation.critic_warmup_batches): PPO on the re-anchored reward lowered
 # the in-training eval of every field warm start it continued. `python train.py +experiment=hybrid`.
 defaults:
@@ -14,7 +14,7 @@ guidance:
 model:
   hidden: 512
 imitation:
-  rounds: 8
+  rounds: 12
   epochs: 4
 train:
   imitation: field_replan

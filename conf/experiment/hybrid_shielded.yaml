@@ -6,3 +6,5 @@ defaults:
 experiment: hybrid_shielded
 env:
   action_mask: shield
+imitation:
+  rounds: 8

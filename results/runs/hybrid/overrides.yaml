@@ -1,6 +1,4 @@
 - +experiment=hybrid
-- model.hidden=512
-- imitation.rounds=8
-- imitation.epochs=4
-- train.total_frames=8192
+- imitation.rounds=12
+- train.num_threads=2
 - train.progress=lines

@@ -1,4 +1,3 @@
 - +experiment=hybrid
-- imitation.rounds=12
-- train.num_threads=2
+- seed=2
 - train.progress=lines

@@ -1,0 +1,6 @@
+- +experiment=hybrid
+- model.hidden=512
+- imitation.rounds=8
+- imitation.epochs=4
+- train.total_frames=8192
+- train.progress=lines
