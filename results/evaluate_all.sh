@@ -2,13 +2,13 @@
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
 # Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical
-# layouts (default: all). Each eval.json also
-# records the exact command that produced it ("command").
+# layouts tables (default: all; `tables` regenerates every table and figure from the committed eval.json
+# files alone). Each eval.json also records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
 EM="python eval.py -m eval.progress=false"  # a multirun: Hydra takes -m before the overrides
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts tables}")
 sections=(${sections[@]})
 # Learned models are scored on the worlds named here, whatever map and traffic they were trained on
 # (hybrid.pt was trained on the map-family mixture: without $R it would be scored on that mixture).
@@ -107,7 +107,9 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
     for fam in maze rooms warehouse; do
       $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
     done
-    $E $L map=random hydra.run.dir=results/layouts/random50/$m
+    case $m in  # hybrid and hybrid_shielded on random 50x50: their results/dynamic50/ runs
+      hybrid_layouts*) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
+    esac
   done
   for m in hybrid_random hybrid_random_shielded; do  # the models trained on random maps alone
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
@@ -116,4 +118,33 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
     done
     $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
+fi
+if has tables; then  # every table between results markers, and its figure, from the eval.json files
+  rep() { python -m hybridnav.evaluation.report "$@" > /dev/null; }
+  D="--readme docs/results.md --dir-labels"
+  tmp=$(mktemp -d)
+  rep results/dynamic50 --readme README.md --dir-labels --section dynamic50 --out docs/figures/compare_dynamic50
+  rep results/static50/static results/static50/astar results/noguid50 results/dynamic50/hybrid_paper \
+    results/dynamic50/astar $D --section table1 --out docs/figures/table1 --title "Table I, reproduced"
+  rep results/seeds/dynamic50 $D --section seeds --out docs/figures/seeds
+  for s in layouts_seed2:seeds_layouts hybrid:seeds_hybrid hybrid_shielded:seeds_hybrid_shielded; do
+    rep "results/seeds/${s%%:*}/random50" "results/seeds/${s%%:*}/movingai" $D --section "${s##*:}" \
+      --out "$tmp/${s##*:}"
+  done
+  rep results/dynamic100 $D --section dynamic100 --out docs/figures/compare_dynamic100
+  rep results/movingai $D --section movingai --out docs/figures/compare_movingai
+  rep results/layouts/maze results/layouts/rooms results/layouts/warehouse results/layouts/random50 \
+    results/dynamic50/hybrid results/dynamic50/hybrid_shielded $D --section layouts_families \
+    --out docs/figures/compare_layouts_families
+  rep results/layouts/movingai results/movingai --sweep map.path --readme docs/results.md \
+    --section layouts_movingai_summary --out "$tmp/layouts_movingai_summary"
+  rep results/layouts/movingai $D --section layouts_movingai --out docs/figures/compare_layouts_movingai
+  rep results/speed/50x50 results/speed/100x100 results/speed/200x200 $D --section speed \
+    --out docs/figures/speed
+  rep results/diagnosis $D --section diagnosis --out docs/figures/diagnosis
+  for name in dynamic_density static_density; do
+    rep "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" --readme docs/results.md \
+      --section "sweep_$name"
+  done
+  rm -rf "$tmp"
 fi

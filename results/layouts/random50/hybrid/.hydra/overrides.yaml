@@ -1,5 +1,0 @@
-- eval.progress=false
-- policy=ppo
-- checkpoint=models/hybrid.pt
-- env.dynamic_density=0.01
-- map=random
