@@ -20,3 +20,4 @@ train:
   imitation: field_replan
   total_frames: 8192
   eval_every: 250000
+  num_threads: null  # every core (hybrid_layouts pins one): the imitation fits are most of the run
