@@ -1,0 +1,3 @@
+- +experiment=hybrid_shielded
+- imitation.rounds=12
+- train.num_threads=1
