@@ -1,6 +1,7 @@
 # @package _global_
 # models/hybrid_shielded.pt: hybrid's recipe with the shield action mask (moves onto or next to a visible
-# moving obstacle are masked). `python train.py +experiment=hybrid_shielded`.
+# moving obstacle are masked), with eight DAgger rounds: twelve did not raise the shielded model on the
+# in-training eval or the validation families. `python train.py +experiment=hybrid_shielded`.
 defaults:
   - hybrid
 experiment: hybrid_shielded
