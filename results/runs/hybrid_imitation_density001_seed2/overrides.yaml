@@ -1,0 +1,4 @@
+- +experiment=hybrid
+- imitation.dynamic_density=0.01
+- train.num_threads=1
+- seed=2
