@@ -378,6 +378,9 @@ class ImitationSettings:
     rounds: int = 4  #: data-collection rounds; round 0 the expert drives, later the learner (DAgger)
     frames_per_round: int = 200_000  #: labelled states collected per round
     epochs: int = 2  #: passes over all the data gathered so far, after each round
+    #: states each of those passes draws, without replacement, from all gathered so far (null: all of
+    #: them); caps a fit's cost, which otherwise grows with every round
+    fit_states: int | None = None
     minibatch_size: int = 1024  #: states per gradient step
     lr: float = 1e-3  #: Adam learning rate of the cloning loss
     num_envs: int = 256  #: envs stepped together while collecting

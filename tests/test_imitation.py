@@ -73,6 +73,34 @@ def test_collected_states_are_in_step_order_and_do_not_depend_on_the_collector_b
     assert not torch.equal(whole[0][0], whole[1][0])  # each round resets onto fresh worlds
 
 
+def fitted(fit_states: int | None) -> tuple[torch.nn.Module, list[int], dict]:
+    """A small MLP fitted for 2 epochs on 1000 random states (minibatch 100), the sizes of the minibatches
+    it was shown, and the fit's stats."""
+    data = torch.Generator().manual_seed(1)
+    obs = torch.randint(-2, 3, (1000, 6, 15, 15), generator=data, dtype=torch.int8)
+    labels = torch.randint(0, 5, (1000,), generator=data)
+    torch.manual_seed(0)
+    net = MLP((6, 15, 15), 5, hidden=16)
+    sizes: list[int] = []
+    net.register_forward_hook(lambda _m, args, _out: sizes.append(args[0].shape[0]))
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    stats = imitation._fit(
+        net, optimizer, obs, labels, None, 2, 100, torch.Generator().manual_seed(2), fit_states=fit_states
+    )
+    return net, sizes, stats
+
+
+def test_fit_states_caps_the_states_each_epoch_visits():
+    _, sizes, stats = fitted(250)
+    assert sizes == [100, 100, 50] * 2  # 250 of the 1000 states per epoch
+    assert 0.0 <= stats["accuracy"] <= 1.0
+    full, sizes, _ = fitted(None)
+    assert sizes == [100] * 20
+    larger, _, _ = fitted(5000)  # a cap above the data is every state, in the same order
+    for a, b in zip(full.parameters(), larger.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
 @pytest.mark.parametrize(
     "overrides, key",
     [
@@ -81,6 +109,7 @@ def test_collected_states_are_in_step_order_and_do_not_depend_on_the_collector_b
         (["imitation.rounds=0"], "imitation.rounds"),
         (["imitation.lr=-1"], "imitation.lr"),
         (["imitation.dynamic_density=1.5"], "imitation.dynamic_density"),
+        (["imitation.fit_states=0"], "imitation.fit_states"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

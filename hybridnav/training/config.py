@@ -278,6 +278,7 @@ def _check_imitation(
     for key in ("rounds", "frames_per_round", "epochs", "minibatch_size", "num_envs"):
         check_at_least(f"imitation.{key}", getattr(im, key), 1)
     check_at_least("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
+    check_at_least("imitation.fit_states", im.fit_states, 1, allow_none=True)
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:

@@ -175,15 +175,17 @@ def _fit(
     minibatch: int,
     generator: torch.Generator,
     steps_per_unit: int = 2,
+    fit_states: int | None = None,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
-    the last epoch's mean loss and accuracy. With (M, 5) bool ``labels`` (sets of best actions) the loss
+    the last epoch's mean loss and accuracy. Each epoch visits ``fit_states`` states drawn without
+    replacement (all M when None or larger). With (M, 5) bool ``labels`` (sets of best actions) the loss
     is minus the log of the set's total probability and a hit is a greedy action in the set."""
-    m = labels.shape[0]
+    m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
     for _ in range(epochs):
-        order = torch.randperm(m, generator=generator, device=labels.device)
+        order = torch.randperm(labels.shape[0], generator=generator, device=labels.device)[:m]
         loss_sum.zero_()
         hits.zero_()
         for i in range(0, m, minibatch):
@@ -275,6 +277,7 @@ def warm_start(
                 settings.minibatch_size,
                 generator,
                 steps_per_unit,
+                settings.fit_states,
             )
             stats = {
                 "imitation/loss": fit["loss"],
