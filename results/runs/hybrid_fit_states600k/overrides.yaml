@@ -1,0 +1,3 @@
+- +experiment=hybrid
+- imitation.fit_states=600000
+- train.progress=lines
