@@ -14,6 +14,10 @@ sections=(${sections[@]})
 # (hybrid.pt was trained on the map-family mixture: without $R it would be scored on that mixture).
 R="map=random env.dynamic_density=0.01"
 has() { for s in "${sections[@]}"; do [[ $s == "$1" ]] && return 0; done; return 1; }
+rep() { python -m hybridnav.evaluation.report "$@" > /dev/null; }
+sweep_table() {  # the sweep's table in docs/results.md and its figure, from results/sweeps/$1
+  rep "results/sweeps/$1" --sweep --out "docs/figures/sweep_$1" --readme docs/results.md --section "sweep_$1"
+}
 
 if has dynamic50; then  # the 500 never-seen 50x50 dynamic worlds (eval.seed=12345)
   for p in astar astar_replan reactive fov_replan random; do
@@ -76,8 +80,7 @@ if has sweeps; then  # success against the densities: one multirun per policy an
       rm -rf "results/sweeps/$name/$p"
       $EM $pol $values eval.episodes=$n eval.pool_size=$n hydra.sweep.dir="results/sweeps/$name/$p"
     done
-    python -m hybridnav.evaluation.report "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" \
-      --readme docs/results.md --section "sweep_$name"
+    has tables || sweep_table "$name"  # else the tables section draws it
   done
 fi
 if has layouts_classical; then  # the map families (test seed) and the MovingAI maps: the local replanners
@@ -120,16 +123,15 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
   done
 fi
 if has tables; then  # every table between results markers, and its figure, from the eval.json files
-  rep() { python -m hybridnav.evaluation.report "$@" > /dev/null; }
   D="--readme docs/results.md --dir-labels"
   tmp=$(mktemp -d)
   rep results/dynamic50 --readme README.md --dir-labels --section dynamic50 --out docs/figures/compare_dynamic50
   rep results/static50/static results/static50/astar results/noguid50 results/dynamic50/hybrid_paper \
     results/dynamic50/astar $D --section table1 --out docs/figures/table1 --title "Table I, reproduced"
   rep results/seeds/dynamic50 $D --section seeds --out docs/figures/seeds
-  for s in layouts_seed2:seeds_layouts hybrid:seeds_hybrid hybrid_shielded:seeds_hybrid_shielded; do
-    rep "results/seeds/${s%%:*}/random50" "results/seeds/${s%%:*}/movingai" $D --section "${s##*:}" \
-      --out "$tmp/${s##*:}"
+  for pair in "layouts_seed2 seeds_layouts" "hybrid seeds_hybrid" "hybrid_shielded seeds_hybrid_shielded"; do
+    read -r dir section <<< "$pair"  # results/seeds/<dir>, its section of docs/results.md
+    rep "results/seeds/$dir/random50" "results/seeds/$dir/movingai" $D --section "$section" --out "$tmp/$section"
   done
   rep results/dynamic100 $D --section dynamic100 --out docs/figures/compare_dynamic100
   rep results/movingai $D --section movingai --out docs/figures/compare_movingai
@@ -142,9 +144,6 @@ if has tables; then  # every table between results markers, and its figure, from
   rep results/speed/50x50 results/speed/100x100 results/speed/200x200 $D --section speed \
     --out docs/figures/speed
   rep results/diagnosis $D --section diagnosis --out docs/figures/diagnosis
-  for name in dynamic_density static_density; do
-    rep "results/sweeps/$name" --sweep --out "docs/figures/sweep_$name" --readme docs/results.md \
-      --section "sweep_$name"
-  done
+  for name in dynamic_density static_density; do sweep_table "$name"; done
   rm -rf "$tmp"
 fi
