@@ -381,6 +381,9 @@ class ImitationSettings:
     #: states each of those passes draws, without replacement, from all gathered so far (null: all of
     #: them); caps a fit's cost, which otherwise grows with every round
     fit_states: int | None = None
+    #: loss weight of the states that show a moving obstacle within two moves of the robot (the only
+    #: states whose next step can collide); every other state weighs 1, so 1 weighs all alike
+    near_weight: float = 1.0
     minibatch_size: int = 1024  #: states per gradient step
     lr: float = 1e-3  #: Adam learning rate of the cloning loss
     num_envs: int = 256  #: envs stepped together while collecting

@@ -101,6 +101,47 @@ def test_fit_states_caps_the_states_each_epoch_visits():
         assert torch.equal(a, b)
 
 
+def test_near_states_are_those_with_a_moving_obstacle_within_two_moves():
+    world = run_settings(compose_cfg(*SMALL)).world
+    near = imitation.NearStates.of(world, steps_per_unit=2, weight=3.0)
+    assert (near.channel, near.value, near.half) == (4, 4, 7)  # latest of 3 frames, moving_value 2 in halves
+    obs = torch.zeros((5, 6, 15, 15), dtype=torch.int8)
+    obs[0, 4, 7 + 1, 7 + 1] = 4  # two moves away (diagonal): near
+    obs[1, 4, 7, 7 - 2] = 4  # two moves away (straight): near
+    obs[2, 4, 7 + 2, 7 + 1] = 4  # three moves away: not near
+    obs[3, 2, 7, 7 + 1] = 4  # next to the robot, but in an older frame: not near
+    obs[4, 4, 7, 7 + 1] = 2  # a static cell next to the robot: not near
+    assert near.mask(obs).tolist() == [True, True, False, False, False]
+    assert near.weights(obs).tolist() == [3.0, 3.0, 1.0, 1.0, 1.0]
+
+
+def test_near_weight_counts_a_near_state_as_that_many_copies():
+    """One full-batch step with near states weighted 3 is the step on the data with each near state
+    repeated 3 times and no weights."""
+    data = torch.Generator().manual_seed(3)
+    obs = torch.randint(-1, 2, (60, 6, 15, 15), generator=data, dtype=torch.int8)
+    obs[:20, 4, 7, 8] = 4  # the first 20 states show a moving obstacle next to the robot
+    labels = torch.randint(0, 5, (60,), generator=data)
+    near = imitation.NearStates(channel=4, value=4, half=7, weight=3.0)
+    assert int(near.mask(obs).sum()) == 20
+
+    def one_step(o, lab, weighting):
+        torch.manual_seed(0)
+        net = MLP((6, 15, 15), 5, hidden=16)
+        optimizer = torch.optim.SGD(net.parameters(), lr=0.5)
+        imitation._fit(
+            net, optimizer, o, lab, None, 1, o.shape[0], torch.Generator().manual_seed(2), near=weighting
+        )
+        return torch.cat([p.detach().flatten() for p in net.parameters()])
+
+    weighted = one_step(obs, labels, near)
+    copies = torch.cat([obs[:20]] * 3 + [obs[20:]]), torch.cat([labels[:20]] * 3 + [labels[20:]])
+    repeated = one_step(*copies, None)
+    plain = one_step(obs, labels, None)
+    assert torch.allclose(weighted, repeated, atol=1e-6)
+    assert not torch.allclose(weighted, plain, atol=1e-4)
+
+
 @pytest.mark.parametrize(
     "overrides, key",
     [
@@ -110,6 +151,7 @@ def test_fit_states_caps_the_states_each_epoch_visits():
         (["imitation.lr=-1"], "imitation.lr"),
         (["imitation.dynamic_density=1.5"], "imitation.dynamic_density"),
         (["imitation.fit_states=0"], "imitation.fit_states"),
+        (["imitation.near_weight=0"], "imitation.near_weight"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

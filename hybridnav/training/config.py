@@ -280,6 +280,7 @@ def _check_imitation(
     check_at_least("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
     check_at_least("imitation.fit_states", im.fit_states, 1, allow_none=True)
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
+    check_number("imitation.near_weight", im.near_weight, 0.0, strict_low=True)
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import torch
 from tensordict import TensorDictBase
@@ -165,6 +165,40 @@ def _collect(
     return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
 
 
+@dataclass(frozen=True)
+class NearStates:
+    """Which stored observations show a moving obstacle within two moves of the robot, and their weight.
+
+    Only there can the next step collide: an obstacle moves at most one cell per step, so one that can
+    enter a cell next to the robot stands at most two moves from it. ``channel`` is the latest frame's
+    view channel, ``value`` a moving obstacle's int8 code in it, ``weight`` the loss weight of such a
+    state (every other state weighs 1)."""
+
+    channel: int
+    value: int
+    half: int
+    weight: float
+
+    @classmethod
+    def of(cls, world: WorldSettings, steps_per_unit: int, weight: float) -> NearStates:
+        fov = world.fov
+        value = round(fov.moving_value * steps_per_unit)
+        return cls(channel=2 * (fov.stack - 1), value=value, half=fov.size // 2, weight=weight)
+
+    def mask(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B,) bool: a moving obstacle within Manhattan distance 2 of the centre in ``obs`` (B, C, S, S)."""
+        h = self.half
+        view = obs[:, self.channel, h - 2 : h + 3, h - 2 : h + 3] == self.value
+        r = torch.arange(-2, 3, device=obs.device).abs()
+        diamond = (r.unsqueeze(1) + r.unsqueeze(0)) <= 2
+        return (view & diamond).flatten(1).any(1)
+
+    def weights(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B,) float32 loss weights: ``weight`` on near states, 1 elsewhere."""
+        near = self.mask(obs)
+        return torch.where(near, torch.tensor(self.weight), torch.tensor(1.0))
+
+
 def _fit(
     net: nn.Module,
     optimizer: torch.optim.Optimizer,
@@ -176,11 +210,14 @@ def _fit(
     generator: torch.Generator,
     steps_per_unit: int = 2,
     fit_states: int | None = None,
+    near: NearStates | None = None,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
     the last epoch's mean loss and accuracy. Each epoch visits ``fit_states`` states drawn without
     replacement (all M when None or larger). With (M, 5) bool ``labels`` (sets of best actions) the loss
-    is minus the log of the set's total probability and a hit is a greedy action in the set."""
+    is minus the log of the set's total probability and a hit is a greedy action in the set. With
+    ``near``, each minibatch's loss is the mean weighted by :meth:`NearStates.weights` (the returned loss
+    stays the unweighted mean, comparable across weights)."""
     m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
@@ -197,11 +234,19 @@ def _fit(
                 if masks is not None:  # of the allowed ones (idle, never masked, when none is)
                     target = target & masks[idx]
                     target[:, IDLE] |= ~target.any(1)
-                loss = (logits.logsumexp(-1) - logits.masked_fill(~target, -torch.inf).logsumexp(-1)).mean()
-            else:
+                per_state = logits.logsumexp(-1) - logits.masked_fill(~target, -torch.inf).logsumexp(-1)
+                loss = per_state.mean()
+            elif near is None:
                 loss = nn.functional.cross_entropy(logits, target)
+            else:
+                per_state = nn.functional.cross_entropy(logits, target, reduction="none")
+                loss = per_state.mean()
+            objective = loss
+            if near is not None:
+                w = near.weights(obs[idx])
+                objective = (per_state * w).sum() / w.sum()
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            objective.backward()
             optimizer.step()
             loss_sum += loss.detach() * idx.numel()
             greedy = logits.detach().argmax(-1)
@@ -244,6 +289,7 @@ def warm_start(
     generator = torch.Generator(device=device)
     generator.manual_seed(seed + IMITATION_SEED_OFFSET)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
+    near = None if settings.near_weight == 1.0 else NearStates.of(world, steps_per_unit, settings.near_weight)
     data_obs, data_lab, data_mask = [], [], []
     stats: dict[str, float] = {}
     try:
@@ -278,6 +324,7 @@ def warm_start(
                 generator,
                 steps_per_unit,
                 settings.fit_states,
+                near,
             )
             stats = {
                 "imitation/loss": fit["loss"],
