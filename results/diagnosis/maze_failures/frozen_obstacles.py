@@ -1,0 +1,74 @@
+"""Why a classical planner fails on a map family's worlds: obstacles that never move near where it stops.
+
+Runs ``policy`` (default ``astar_replan``) greedy on the family's evaluation worlds, as ``python eval.py
+policy=<policy> map=<family> eval.seed=<seed> eval.episodes=<n> eval.pool_size=<n>
+env.dynamic_density=0.01`` does, and for every failed episode counts the moving obstacles that stood on
+one cell for the last ``--window`` steps, with their Manhattan distance to the robot's last cell. A blocked
+obstacle waits with probability ``p_wait`` (0.9) and otherwise reverses, so one that stays put for 1000
+steps is stuck for good: two obstacles at the ends of their routes, each wanting the other's cell (a
+reversal at a route's end turns straight back). Writes a JSON report next to this file.
+
+    python results/diagnosis/maze_failures/frozen_obstacles.py --family maze --seed 12345
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import hybridnav
+from hybridnav.config import world_settings
+from hybridnav.rollout.policies import AStarReplan, FieldReplanPolicy, FovReplanPolicy
+from hybridnav.rollout.runner import EvaluationSet
+
+POLICIES = {"astar_replan": AStarReplan, "fov_replan": FovReplanPolicy, "field_replan": FieldReplanPolicy}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", default="maze")
+    ap.add_argument("--seed", type=int, default=12345)
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--policy", choices=sorted(POLICIES), default="astar_replan")
+    ap.add_argument("--window", type=int, default=1000, help="steps an obstacle must stand still")
+    ap.add_argument("--near", type=int, default=4, help="distance to the robot that counts as beside it")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    overrides = [f"map={args.family}", "env.dynamic_density=0.01", f"eval.seed={args.seed}"]
+    world = world_settings(hybridnav.compose(overrides, config_name="eval"))
+    worlds = EvaluationSet(world, args.episodes, args.seed, num_envs=min(50, args.episodes))
+    result = worlds.run(POLICIES[args.policy](), record=args.episodes)
+    failures = []
+    for rec, trace in zip(result.records, result.traces, strict=True):
+        if rec.success:
+            continue
+        last = trace.obstacles[-args.window :]
+        frozen = [
+            k for k in range(last.shape[1]) if rec.steps >= args.window and (last == last[0]).all(0)[k].all()
+        ]
+        dist = sorted(int(np.abs(last[0, k] - trace.robot[-1]).sum()) for k in frozen)
+        failures.append({"episode": rec.episode, "outcome": rec.outcome, "frozen_distances": dist})
+    beside = [f for f in failures if any(d <= args.near for d in f["frozen_distances"])]
+    report = {
+        "command": "python results/diagnosis/maze_failures/frozen_obstacles.py "
+        f"--family {args.family} --seed {args.seed} --episodes {args.episodes} --policy {args.policy}",
+        "episodes": args.episodes,
+        "failures": len(failures),
+        "failures_beside_frozen_obstacles": len(beside),
+        "window": args.window,
+        "near": args.near,
+        "episodes_failed": failures,
+    }
+    out = args.out or Path(__file__).with_name(f"{args.family}_{args.seed}_{args.policy}.json")
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(
+        f"{args.policy} on {args.family} (seed {args.seed}): {len(failures)} of {args.episodes} failed, "
+        f"{len(beside)} with an obstacle frozen for {args.window} steps within {args.near} cells ({out})"
+    )
+
+
+if __name__ == "__main__":
+    main()
