@@ -227,7 +227,8 @@ def _fit(
         hits.zero_()
         for i in range(0, m, minibatch):
             idx = order[i : i + minibatch]
-            x = obs[idx].float().div_(steps_per_unit)
+            stored = obs[idx]
+            x = stored.float().div_(steps_per_unit)
             logits = masked_scores(net(x), None if masks is None else masks[idx])
             target = labels[idx]
             if target.dim() == 2:  # a set of equally good actions: maximise its total probability
@@ -243,7 +244,7 @@ def _fit(
                 loss = per_state.mean()
             objective = loss
             if near is not None:
-                w = near.weights(obs[idx])
+                w = near.weights(stored)
                 objective = (per_state * w).sum() / w.sum()
             optimizer.zero_grad(set_to_none=True)
             objective.backward()
