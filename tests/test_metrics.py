@@ -91,6 +91,7 @@ def test_summarize_rates_rewards_and_success_only_costs():
     # Only the two successful episodes count: steps / Manhattan and (steps - optimal) / optimal.
     assert m["moving_cost"] == pytest.approx((10 / 5 + 6 / 6) / 2)
     assert m["detour_percentage"] == pytest.approx((25.0 + 0.0) / 2)
+    assert m["detour_percentage_median"] == pytest.approx(12.5)
     # 59 ms over 10 + 6 + 3 + 40 = 59 steps.
     assert m["ms_per_step"] == pytest.approx(1.0)
     assert m["average_steps"] == pytest.approx(59 / 4)
@@ -102,6 +103,7 @@ def test_summarize_without_successes_has_no_success_only_metrics():
     m = summarize([rec(0, collision=True, ret=-100.0), rec(1, timeout=True, ret=-5.0)])
     assert m["success_rate"] == 0.0
     assert m["moving_cost"] is None and m["detour_percentage"] is None
+    assert m["detour_percentage_median"] is None
     assert m["moving_cost_ci95"] is None
     assert "n/a" in format_table(m)
 

@@ -14,7 +14,8 @@ Definitions, over the N evaluated episodes (the README's "Evaluation" section re
 * ``average_reward``: mean undiscounted return per episode.
 * ``moving_cost``: mean over successful episodes of steps / Manhattan(start, goal) (G2RL).
 * ``detour_percentage``: mean over successful episodes of (steps - optimal) / optimal x 100, optimal
-  being the length of the static shortest path, the guidance P_g (G2RL).
+  being the length of the static shortest path, the guidance P_g (G2RL). ``detour_percentage_median``:
+  their median (one episode with a short optimal path can move the mean by tens of points).
 * ``ms_per_step``: policy decision wall time per robot step, in milliseconds (a batched policy's
   call is shared equally over the envs it decided for).
 
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import math
+import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -133,6 +135,10 @@ def _mean(values: Sequence[float]) -> float | None:
     return sum(values) / len(values) if values else None
 
 
+def _median(values: Sequence[float]) -> float | None:
+    return statistics.median(values) if values else None
+
+
 def summarize(records: Sequence[EpisodeRecord], policy_seconds: float = 0.0) -> dict[str, Any]:
     """All metrics of a set of episodes, as a JSON-ready dict.
 
@@ -169,6 +175,7 @@ def summarize(records: Sequence[EpisodeRecord], policy_seconds: float = 0.0) -> 
         "moving_cost_ci95": None if not costs else list(mean_interval(costs)),
         "detour_percentage": _mean(detours),
         "detour_percentage_ci95": None if not detours else list(mean_interval(detours)),
+        "detour_percentage_median": _median(detours),
         "ms_per_step": policy_seconds * 1000.0 / total_steps if total_steps else 0.0,
         "average_steps": total_steps / n,
         "successes": n_success,
@@ -252,6 +259,7 @@ def format_table(metrics: dict[str, Any], title: str = "") -> str:
     for key in ("average_reward", "moving_cost", "detour_percentage"):
         ci = metrics.get(f"{key}_ci95")
         rows.append((key, _fmt(metrics[key]), "n/a" if ci is None else f"[{_fmt(ci[0])}, {_fmt(ci[1])}]"))
+    rows.append(("detour_percentage_median", _fmt(metrics["detour_percentage_median"]), ""))
     rows.append(("ms_per_step", f"{metrics['ms_per_step']:.3f}", ""))
     rows.append(("average_steps", _fmt(metrics["average_steps"]), ""))
     rows.append(("episodes", str(metrics["episodes"]), ""))
