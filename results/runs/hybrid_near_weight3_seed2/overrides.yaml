@@ -1,0 +1,4 @@
+- +experiment=hybrid
+- imitation.near_weight=3
+- train.num_threads=1
+- seed=2
