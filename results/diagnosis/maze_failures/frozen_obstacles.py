@@ -5,9 +5,9 @@ Runs ``policy`` (default ``astar_replan``) greedy on the family's evaluation wor
 env.dynamic_density=0.01`` (32 envs, eval.py's default), and for every failed episode counts the moving
 obstacles that stood on one cell for the last ``--window`` steps, with their Manhattan distance to the
 robot's last cell. A blocked obstacle waits with probability ``p_wait`` (0.9) and otherwise reverses, so
-one that stays put for 1000 steps is stuck for good: two obstacles at the ends of their routes, each
-wanting the other's cell (a reversal at a route's end turns straight back). Writes a JSON report next to
-this file.
+one that stays put for 1000 steps is stuck for good: it stands at an end of its route (where a reversal
+turns straight back) and the cell it wants stays taken, by another obstacle stuck the same way (the two
+want each other's cells; they show up as a pair) or by the robot. Writes a JSON report next to this file.
 
     python results/diagnosis/maze_failures/frozen_obstacles.py --family maze --seed 12345
     python results/diagnosis/maze_failures/frozen_obstacles.py --family movingai \
