@@ -101,6 +101,28 @@ def test_fit_states_caps_the_states_each_epoch_visits():
         assert torch.equal(a, b)
 
 
+def test_gathered_states_are_the_rounds_in_order_held_in_one_buffer():
+    g = torch.Generator().manual_seed(4)
+    rounds = [
+        (
+            torch.randint(-3, 4, (6, 2, 3), generator=g, dtype=torch.int8),
+            torch.randint(0, 5, (6,), generator=g),
+        )
+        for _ in range(4)
+    ]
+    data = imitation._Gathered()
+    for r, (obs, lab) in enumerate(rounds[:3]):
+        data.append(obs, lab, None, rounds_left=3 - r)  # sized for three rounds
+        all_obs, all_lab, no_mask = data.views()
+        assert no_mask is None
+        assert torch.equal(all_obs, torch.cat([o for o, _ in rounds[: r + 1]]))
+        assert torch.equal(all_lab, torch.cat([lab for _, lab in rounds[: r + 1]]))
+        assert all_obs.untyped_storage().data_ptr() == data.buffers[0].untyped_storage().data_ptr()  # a view
+    data.append(*rounds[3], None, rounds_left=1)  # one round more than sized for: the buffers grow
+    all_obs, all_lab, _ = data.views()
+    assert torch.equal(all_obs, torch.cat([o for o, _ in rounds])) and all_lab.shape == (24,)
+
+
 def test_near_states_are_those_with_a_moving_obstacle_within_two_moves():
     world = run_settings(compose_cfg(*SMALL)).world
     near = imitation.NearStates.of(world, steps_per_unit=2, weight=3.0)

@@ -165,6 +165,42 @@ def _collect(
     return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
 
 
+class _Gathered:
+    """The labelled states of every round so far, in one buffer per field (observations, labels, masks).
+
+    The first round sizes the buffers for all the rounds still to come (every round gathers as many
+    states), so the data is held once: no per-round copy next to a concatenation of them all. A round
+    larger than the room left grows the buffers."""
+
+    def __init__(self) -> None:
+        self.size = 0
+        self.buffers: list[torch.Tensor | None] = []
+
+    def append(self, *parts: torch.Tensor | None, rounds_left: int) -> None:
+        n = parts[0].shape[0]
+        if not self.buffers:
+            self.buffers = [
+                None if p is None else p.new_empty((n * max(1, rounds_left), *p.shape[1:])) for p in parts
+            ]
+        elif self.size + n > self.buffers[0].shape[0]:
+            need = self.size + n * max(1, rounds_left)
+            self.buffers = [None if b is None else _grown(b, self.size, need) for b in self.buffers]
+        for b, p in zip(self.buffers, parts, strict=True):
+            if b is not None:
+                b[self.size : self.size + n] = p
+        self.size += n
+
+    def views(self) -> tuple[torch.Tensor | None, ...]:
+        """The filled part of each buffer (views, no copy)."""
+        return tuple(None if b is None else b[: self.size] for b in self.buffers)
+
+
+def _grown(buffer: torch.Tensor, used: int, rows: int) -> torch.Tensor:
+    out = buffer.new_empty((rows, *buffer.shape[1:]))
+    out[:used] = buffer[:used]
+    return out
+
+
 @dataclass(frozen=True)
 class NearStates:
     """Which stored observations show a moving obstacle within two moves of the robot, and their weight.
@@ -291,7 +327,7 @@ def warm_start(
     generator.manual_seed(seed + IMITATION_SEED_OFFSET)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
     near = None if settings.near_weight == 1.0 else NearStates.of(world, steps_per_unit, settings.near_weight)
-    data_obs, data_lab, data_mask = [], [], []
+    data = _Gathered()
     stats: dict[str, float] = {}
     try:
         for r in range(settings.rounds):
@@ -306,12 +342,8 @@ def warm_start(
                 steps_per_unit,
                 choices=settings.ties == "any",
             )
-            data_obs.append(obs)
-            data_lab.append(lab)
-            if mask is not None:
-                data_mask.append(mask)
-            all_obs, all_lab = torch.cat(data_obs), torch.cat(data_lab)
-            all_mask = torch.cat(data_mask) if data_mask else None
+            data.append(obs, lab, mask, rounds_left=settings.rounds - r)
+            all_obs, all_lab, all_mask = data.views()
             t_collect = time.perf_counter() - tick
             net.train()
             fit = _fit(
