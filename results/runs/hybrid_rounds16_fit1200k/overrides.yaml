@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- imitation.rounds=16
+- imitation.fit_states=1200000
+- train.num_threads=1
+- seed=1
