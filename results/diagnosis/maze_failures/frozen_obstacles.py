@@ -51,11 +51,11 @@ def main() -> None:
     for rec, trace in zip(result.records, result.traces, strict=True):
         if rec.success:
             continue
-        last = trace.obstacles[-args.window :]
-        frozen = [
-            k for k in range(last.shape[1]) if rec.steps >= args.window and (last == last[0]).all(0)[k].all()
-        ]
-        dist = sorted(int(np.abs(last[0, k] - trace.robot[-1]).sum()) for k in frozen)
+        last = trace.obstacles[-args.window :]  # (T, K, 2)
+        still = (
+            (last == last[0]).all(axis=(0, 2)) if rec.steps >= args.window else np.zeros(last.shape[1], bool)
+        )
+        dist = sorted(int(d) for d in np.abs(last[0, still] - trace.robot[-1]).sum(1))
         failures.append({"episode": rec.episode, "outcome": rec.outcome, "frozen_distances": dist})
     beside = [f for f in failures if any(d <= args.near for d in f["frozen_distances"])]
     report = {
