@@ -110,15 +110,15 @@ def test_gathered_states_are_the_rounds_in_order_held_in_one_buffer():
         )
         for _ in range(4)
     ]
-    data = imitation._Gathered()
+    data = imitation._Gathered(rounds=3)
     for r, (obs, lab) in enumerate(rounds[:3]):
-        data.append(obs, lab, None, rounds_left=3 - r)  # sized for three rounds
+        data.append(obs, lab, None)  # sized for three rounds
         all_obs, all_lab, no_mask = data.views()
         assert no_mask is None
         assert torch.equal(all_obs, torch.cat([o for o, _ in rounds[: r + 1]]))
         assert torch.equal(all_lab, torch.cat([lab for _, lab in rounds[: r + 1]]))
         assert all_obs.untyped_storage().data_ptr() == data.buffers[0].untyped_storage().data_ptr()  # a view
-    data.append(*rounds[3], None, rounds_left=1)  # one round more than sized for: the buffers grow
+    data.append(*rounds[3], None)  # one round more than sized for: the buffers grow
     all_obs, all_lab, _ = data.views()
     assert torch.equal(all_obs, torch.cat([o for o, _ in rounds])) and all_lab.shape == (24,)
 

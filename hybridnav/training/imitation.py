@@ -168,27 +168,28 @@ def _collect(
 class _Gathered:
     """The labelled states of every round so far, in one buffer per field (observations, labels, masks).
 
-    The first round sizes the buffers for all the rounds still to come (every round gathers as many
-    states), so the data is held once: no per-round copy next to a concatenation of them all. A round
-    larger than the room left grows the buffers."""
+    The first of ``rounds`` rounds sizes the buffers for them all (every round gathers as many states),
+    so the data is held once: no per-round copy next to a concatenation of them all. A round larger than
+    the room left grows the buffers."""
 
-    def __init__(self) -> None:
+    def __init__(self, rounds: int) -> None:
+        self.rounds = rounds
+        self.appended = 0
         self.size = 0
         self.buffers: list[torch.Tensor | None] = []
 
-    def append(self, *parts: torch.Tensor | None, rounds_left: int) -> None:
+    def append(self, *parts: torch.Tensor | None) -> None:
         n = parts[0].shape[0]
+        rows = self.size + n * max(1, self.rounds - self.appended)  # room for this round and the rest
         if not self.buffers:
-            self.buffers = [
-                None if p is None else p.new_empty((n * max(1, rounds_left), *p.shape[1:])) for p in parts
-            ]
+            self.buffers = [None if p is None else p.new_empty((rows, *p.shape[1:])) for p in parts]
         elif self.size + n > self.buffers[0].shape[0]:
-            need = self.size + n * max(1, rounds_left)
-            self.buffers = [None if b is None else _grown(b, self.size, need) for b in self.buffers]
+            self.buffers = [None if b is None else _grown(b, self.size, rows) for b in self.buffers]
         for b, p in zip(self.buffers, parts, strict=True):
             if b is not None:
                 b[self.size : self.size + n] = p
         self.size += n
+        self.appended += 1
 
     def views(self) -> tuple[torch.Tensor | None, ...]:
         """The filled part of each buffer (views, no copy)."""
@@ -327,7 +328,7 @@ def warm_start(
     generator.manual_seed(seed + IMITATION_SEED_OFFSET)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
     near = None if settings.near_weight == 1.0 else NearStates.of(world, steps_per_unit, settings.near_weight)
-    data = _Gathered()
+    data = _Gathered(settings.rounds)
     stats: dict[str, float] = {}
     try:
         for r in range(settings.rounds):
@@ -342,7 +343,7 @@ def warm_start(
                 steps_per_unit,
                 choices=settings.ties == "any",
             )
-            data.append(obs, lab, mask, rounds_left=settings.rounds - r)
+            data.append(obs, lab, mask)
             all_obs, all_lab, all_mask = data.views()
             t_collect = time.perf_counter() - tick
             net.train()
