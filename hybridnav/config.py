@@ -369,6 +369,7 @@ WANDB_MODES = ("online", "offline", "disabled")
 
 
 IMITATION_TIES = ("first", "any")  #: choices of ``imitation.ties``
+IMITATION_LR_SCHEDULES = ("constant", "cosine")  #: choices of ``imitation.lr_schedule``
 
 
 @dataclass(frozen=True)
@@ -386,6 +387,9 @@ class ImitationSettings:
     near_weight: float = 1.0
     minibatch_size: int = 1024  #: states per gradient step
     lr: float = 1e-3  #: Adam learning rate of the cloning loss
+    #: ``constant``: every step at ``lr``; ``cosine``: each round's fit anneals the rate from ``lr`` to 0
+    #: along a half cosine over its passes (the next round starts at ``lr`` again)
+    lr_schedule: str = "constant"
     num_envs: int = 256  #: envs stepped together while collecting
     critic_warmup_batches: int = 4  #: first PPO batches that train only the critic (actor kept)
     dynamic_density: float | None = None  #: moving-obstacle density of the imitation worlds (None: env's)

@@ -3,6 +3,8 @@ config errors, and a train.py run that warm-starts PPO and records it."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -164,6 +166,31 @@ def test_near_weight_counts_a_near_state_as_that_many_copies():
     assert not torch.allclose(weighted, plain, atol=1e-4)
 
 
+def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restores_it():
+    """With ``cosine`` the K optimizer steps of a fit run at lr * (1 + cos(pi k / K)) / 2; the base rate
+    is back in place afterwards (the next round starts from it); ``constant`` keeps every step at lr."""
+    data = torch.Generator().manual_seed(5)
+    obs = torch.randint(-1, 2, (100, 6, 15, 15), generator=data, dtype=torch.int8)
+    labels = torch.randint(0, 5, (100,), generator=data)
+
+    def rates(cosine):
+        net = MLP((6, 15, 15), 5, hidden=8)
+        optimizer = torch.optim.SGD(net.parameters(), lr=0.2)
+        seen = []
+        optimizer.register_step_pre_hook(lambda opt, *_: seen.append(opt.param_groups[0]["lr"]))
+        imitation._fit(
+            net, optimizer, obs, labels, None, 3, 32, torch.Generator().manual_seed(1), cosine=cosine
+        )
+        assert optimizer.param_groups[0]["lr"] == 0.2
+        return seen
+
+    total = 3 * 4  # 3 passes of ceil(100 / 32) minibatches
+    want = [0.2 * (1 + math.cos(math.pi * k / total)) / 2 for k in range(total)]
+    assert rates(True) == pytest.approx(want)
+    assert want[0] == 0.2 and want[-1] < 0.01
+    assert rates(False) == [0.2] * total
+
+
 @pytest.mark.parametrize(
     "overrides, key",
     [
@@ -174,6 +201,7 @@ def test_near_weight_counts_a_near_state_as_that_many_copies():
         (["imitation.dynamic_density=1.5"], "imitation.dynamic_density"),
         (["imitation.fit_states=0"], "imitation.fit_states"),
         (["imitation.near_weight=0"], "imitation.near_weight"),
+        (["imitation.lr_schedule=linear"], "imitation.lr_schedule"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

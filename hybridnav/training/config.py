@@ -20,6 +20,7 @@ from typing import Any
 
 from hybridnav.config import (
     ALGORITHMS,
+    IMITATION_LR_SCHEDULES,
     IMITATION_TIES,
     LOGGERS,
     MODEL_SCHEMAS,
@@ -282,6 +283,7 @@ def _check_imitation(
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
     check_number("imitation.near_weight", im.near_weight, 0.0, strict_low=True)
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
+    check_choice("imitation.lr_schedule", im.lr_schedule, IMITATION_LR_SCHEDULES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)
     if t.imitation is not None and algo.name not in PPO_NAMES:

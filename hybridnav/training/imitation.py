@@ -17,6 +17,7 @@ in [-1, 2]; ``2 (S - 1)`` times it with ``guidance.field``, whose values are mul
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -248,16 +249,22 @@ def _fit(
     steps_per_unit: int = 2,
     fit_states: int | None = None,
     near: NearStates | None = None,
+    cosine: bool = False,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
     the last epoch's mean loss and accuracy. Each epoch visits ``fit_states`` states drawn without
     replacement (all M when None or larger). With (M, 5) bool ``labels`` (sets of best actions) the loss
     is minus the log of the set's total probability and a hit is a greedy action in the set. With
     ``near``, each minibatch's loss is the mean weighted by :meth:`NearStates.weights` (the returned loss
-    stays the unweighted mean, comparable across weights)."""
+    stays the unweighted mean, comparable across weights). With ``cosine``, step ``k`` of the fit's
+    ``K`` steps runs at ``lr * (1 + cos(pi * k / K)) / 2`` of the optimizer's base rate ``lr`` (which
+    it leaves as it found it), so the fit ends at a rate near 0."""
     m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
+    base = [group["lr"] for group in optimizer.param_groups]
+    total = epochs * -(-m // minibatch)
+    step = 0
     for _ in range(epochs):
         order = torch.randperm(labels.shape[0], generator=generator, device=labels.device)[:m]
         loss_sum.zero_()
@@ -285,6 +292,11 @@ def _fit(
                 objective = (per_state * w).sum() / w.sum()
             optimizer.zero_grad(set_to_none=True)
             objective.backward()
+            if cosine:
+                scale = 0.5 * (1.0 + math.cos(math.pi * step / total))
+                for group, lr in zip(optimizer.param_groups, base, strict=True):
+                    group["lr"] = lr * scale
+                step += 1
             optimizer.step()
             loss_sum += loss.detach() * idx.numel()
             greedy = logits.detach().argmax(-1)
@@ -292,6 +304,8 @@ def _fit(
                 hits += target.gather(1, greedy.unsqueeze(1)).sum()
             else:
                 hits += (greedy == target).sum()
+    for group, lr in zip(optimizer.param_groups, base, strict=True):
+        group["lr"] = lr
     return {"loss": float(loss_sum) / m, "accuracy": float(hits) / m}
 
 
@@ -359,6 +373,7 @@ def warm_start(
                 steps_per_unit,
                 settings.fit_states,
                 near,
+                cosine=settings.lr_schedule == "cosine",
             )
             stats = {
                 "imitation/loss": fit["loss"],
