@@ -1,4 +1,5 @@
 - +experiment=hybrid
-- imitation.rounds=12
-- train.num_threads=2
+- imitation.lr_schedule=cosine
+- imitation.fit_states=600000
+- train.num_threads=1
 - train.progress=lines

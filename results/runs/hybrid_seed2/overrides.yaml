@@ -1,5 +1,6 @@
 - +experiment=hybrid
-- imitation.rounds=12
+- imitation.lr_schedule=cosine
+- imitation.fit_states=600000
 - seed=2
 - train.num_threads=2
 - train.progress=lines

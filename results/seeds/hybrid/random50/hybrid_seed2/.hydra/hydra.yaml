@@ -114,10 +114,10 @@ hydra:
     - hydra.mode=RUN
     task:
     - eval.progress=false
+    - map=random
+    - env.dynamic_density=0.01
     - policy=ppo
     - checkpoint=outputs/hybrid_seed2/checkpoints/best.pt
-    - env.dynamic_density=0.01
-    - map=random
   job:
     name: eval
     chdir: null

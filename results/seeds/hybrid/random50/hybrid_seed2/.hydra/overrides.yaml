@@ -1,5 +1,5 @@
 - eval.progress=false
+- map=random
+- env.dynamic_density=0.01
 - policy=ppo
 - checkpoint=outputs/hybrid_seed2/checkpoints/best.pt
-- env.dynamic_density=0.01
-- map=random

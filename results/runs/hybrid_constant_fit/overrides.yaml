@@ -1,0 +1,4 @@
+- +experiment=hybrid
+- imitation.rounds=12
+- train.num_threads=2
+- train.progress=lines

@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- imitation.rounds=12
+- seed=2
+- train.num_threads=2
+- train.progress=lines

@@ -1,0 +1,4 @@
+- +experiment=hybrid
+- imitation.lr_schedule=cosine
+- train.num_threads=1
+- train.progress=lines
