@@ -1,0 +1,6 @@
+- +experiment=hybrid_shielded
+- imitation.fit_states=600000
+- imitation.lr_schedule=cosine
+- seed=1
+- train.num_threads=1
+- train.progress=lines
