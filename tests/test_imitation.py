@@ -186,8 +186,9 @@ def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restore
 
     total = 3 * 4  # 3 passes of ceil(100 / 32) minibatches
     want = [0.2 * (1 + math.cos(math.pi * k / total)) / 2 for k in range(total)]
-    assert rates(True) == pytest.approx(want)
-    assert want[0] == 0.2 and want[-1] < 0.01
+    annealed = rates(True)
+    assert annealed == pytest.approx(want)
+    assert annealed[0] == 0.2 and annealed[-1] < 0.01
     assert rates(False) == [0.2] * total
 
 

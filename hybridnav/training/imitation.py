@@ -257,8 +257,8 @@ def _fit(
     is minus the log of the set's total probability and a hit is a greedy action in the set. With
     ``near``, each minibatch's loss is the mean weighted by :meth:`NearStates.weights` (the returned loss
     stays the unweighted mean, comparable across weights). With ``cosine``, step ``k`` of the fit's
-    ``K`` steps runs at ``lr * (1 + cos(pi * k / K)) / 2`` of the optimizer's base rate ``lr`` (which
-    it leaves as it found it), so the fit ends at a rate near 0."""
+    ``K`` steps runs at ``lr * (1 + cos(pi * k / K)) / 2``, ``lr`` being the optimizer's base rate,
+    so the fit ends at a rate near 0; the base rate is back in place when the fit returns."""
     m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
