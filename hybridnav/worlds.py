@@ -22,6 +22,7 @@ from hybridnav.maps.cells import rc_to_cell
 from hybridnav.maps.random import random_maps
 from hybridnav.planning.astar import astar
 from hybridnav.planning.grid_search import (
+    OPEN_LIMIT,
     astar_padded,
     bfs_distances_flat,
     bfs_distances_padded,
@@ -31,6 +32,7 @@ from hybridnav.planning.grid_search import (
     padded_rows,
     unpadded_index,
 )
+from hybridnav.planning.lattice import FIRST_SID, LATTICE_FIELDS, TREE_ROWS, lattice_route, lattice_tree
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -173,27 +175,71 @@ def _place(dist, goal, u_cells, active, cells, lo, hi):
 
 @njit(cache=True, nogil=True)
 def _plan(
-    blocked, dist, h, w, rowof, start, ob_start, ob_goal, active, path, routes, offset, route_len, lo, hi
+    blocked,
+    dist,
+    h,
+    w,
+    rowof,
+    start,
+    ob_start,
+    ob_goal,
+    active,
+    lattice,
+    path,
+    routes,
+    offset,
+    route_len,
+    lo,
+    hi,
 ):
     """Worlds lo..hi: the guidance (descent on the goal's field from the start, padded with the goal)
     and the A* route of each of world i's ``active[i]`` obstacles, written at ``offset[i]`` of the flat
-    ``routes`` (the inactive slots keep ``route_len`` 0)."""
+    ``routes`` (the inactive slots keep ``route_len`` 0). A perfect lattice maze (``lattice[i, 3] > 0``)
+    searches each route along its tree path's corridor (:func:`lattice_route`: the same routes)."""
     c = (h + 2) * (w + 2)
     mark = np.empty(c, np.int32)
+    corridor_mark = np.full(c, OPEN_LIMIT, np.int32)
+    sid = FIRST_SID
     g = np.zeros(c, np.int32)
     parent = np.zeros(c, np.int32)
     stack = np.empty(8 * c, np.int32)
+    tree = np.empty((TREE_ROWS, h * w), np.int64)
     for i in range(lo, hi):
         n = descend(dist[i], h, w, start[i], path[i])
         for j in range(n, path.shape[1]):
             path[i, j] = path[i, n - 1]
         pos = offset[i]
-        if active[i]:
+        lat = lattice[i]
+        maze = lat[3] > 0 and active[i] > 0
+        if maze:
+            lattice_tree(blocked[i], w, lat, tree)
+        elif active[i]:
             mark_blocked(blocked[i], h, w, mark)
         for o in range(active[i]):
-            route_len[i, o] = astar_padded(
-                mark, rowof, h, w, ob_start[i, o], ob_goal[i, o], o, g, parent, stack, routes[pos:]
-            )
+            if maze:
+                if sid < 1:  # every id used: a fresh, all-blocked mark array
+                    corridor_mark[:] = OPEN_LIMIT
+                    sid = FIRST_SID
+                route_len[i, o] = lattice_route(
+                    corridor_mark,
+                    rowof,
+                    h,
+                    w,
+                    lat,
+                    tree,
+                    ob_start[i, o],
+                    ob_goal[i, o],
+                    sid,
+                    g,
+                    parent,
+                    stack,
+                    routes[pos:],
+                )
+                sid -= 1
+            else:
+                route_len[i, o] = astar_padded(
+                    mark, rowof, h, w, ob_start[i, o], ob_goal[i, o], o, g, parent, stack, routes[pos:]
+                )
             pos += route_len[i, o]
 
 
@@ -201,20 +247,17 @@ def _plan(
 def _pad_routes(flat, offset, route_len, parked, out, lo, hi):
     """Copy the flat routes of worlds lo..hi into ``out`` (P, K, R), padded with each last cell; an
     inactive slot (``route_len`` 0) is all ``parked``."""
-    k, r = out.shape[1], out.shape[2]
+    k = out.shape[1]
     for i in range(lo, hi):
         pos = offset[i]
         for o in range(k):
             n = route_len[i, o]
+            row = out[i, o]
             if n == 0:
-                for j in range(r):
-                    out[i, o, j] = parked
+                row[:] = parked
                 continue
-            for j in range(n):  # two plain loops (the copy vectorises), not a min() per cell
-                out[i, o, j] = flat[pos + j]
-            last = flat[pos + n - 1]
-            for j in range(n, r):
-                out[i, o, j] = last
+            row[:n] = flat[pos : pos + n]  # slice copies and fills: vectorised stores
+            row[n:] = flat[pos + n - 1]
             pos += n
 
 
@@ -300,6 +343,9 @@ def generate_worlds(
         sampler: draws the maps instead of the random maps of ``density``: called as
             ``sampler(n, generator)`` for each round of draws, it returns (n, H, W) bool maps
             (a :class:`hybridnav.maps.families.MapSampler`: structured families, density ranges).
+            A sampler with a ``draw`` method (``MapSampler.draw``) also gives each perfect maze's
+            lattice, and that maze's routes are searched along their tree path's corridor
+            (:mod:`hybridnav.planning.lattice`), the same routes in a fraction of the time.
         obstacle_density: ``(lo, hi)``: each world draws its moving-obstacle density ``d`` uniformly in
             ``[lo, hi]`` (one draw per world from ``generator``, before the maps) and has
             ``k = round(d * H * W)`` obstacles, in slots ``0 .. k - 1`` of the ``num_obstacles`` slots
@@ -336,10 +382,15 @@ def generate_worlds(
         todo = np.arange(count)
         for _attempt in range(MAX_ATTEMPTS):
             n = todo.size
+            lat = None
             if fixed_map is not None:
                 maps = np.broadcast_to(fixed.reshape(1, -1), (n, n_cells)).copy()
             elif sampler is not None:
-                maps = np.ascontiguousarray(sampler(n, generator), dtype=np.bool_).reshape(n, n_cells)
+                if hasattr(sampler, "draw"):  # a MapSampler: its perfect mazes come with their lattice
+                    maps, lat = sampler.draw(n, generator)
+                else:
+                    maps, lat = sampler(n, generator), None
+                maps = np.ascontiguousarray(maps, dtype=np.bool_).reshape(n, n_cells)
             else:
                 maps = random_maps(n, height, width, density, generator).reshape(n, n_cells)
             if not maps.size or (n and bool(maps.all(1).any())):
@@ -348,10 +399,12 @@ def generate_worlds(
             threads.split(
                 _goals_and_fields, n, maps, _uniform(generator, n), height, width, unpad, g, d, sizes
             )
+            if lat is None:
+                lat = np.zeros((n, LATTICE_FIELDS), dtype=np.int64)
             if blocked is None:  # the first round draws every world: its arrays are the result
-                blocked, goal, dist = maps, g, d
+                blocked, goal, dist, lattice = maps, g, d, lat
             else:  # redraws of the worlds whose goal's component was too small
-                blocked[todo], goal[todo], dist[todo] = maps, g, d
+                blocked[todo], goal[todo], dist[todo], lattice[todo] = maps, g, d, lat
             todo = todo[sizes < need[todo]]
             if todo.size == 0:
                 break
@@ -383,6 +436,7 @@ def generate_worlds(
             ob_start,
             ob_goal,
             active,
+            lattice,
             path,
             flat,
             offset,

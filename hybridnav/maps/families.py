@@ -37,6 +37,7 @@ from numba import njit
 
 from hybridnav.config import MapSettings, as_range
 from hybridnav.maps.random import random_maps, random_maps_ranged
+from hybridnav.planning.lattice import LATTICE_FIELDS
 
 FAMILIES = ("random", "maze", "rooms", "warehouse")
 Range = tuple[float, float]
@@ -254,6 +255,12 @@ class MapSampler:
     densities: Mapping[str, Range] | None = None
 
     def __call__(self, count: int, generator: torch.Generator) -> np.ndarray:
+        return self.draw(count, generator)[0]
+
+    def draw(self, count: int, generator: torch.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The ``count`` maps and their lattices: (count, :data:`LATTICE_FIELDS`) int64, each perfect
+        maze's ``(y0, x0, corridor, ny, nx)`` (:mod:`hybridnav.planning.lattice`), zeros for every
+        other map (a maze with clutter included). The same draws as :meth:`__call__`."""
         if self.family != "mix":
             return self._family(self.family, count, generator, self.density)
         names = tuple(self.weights)
@@ -261,13 +268,15 @@ class MapSampler:
         pick = np.searchsorted(np.cumsum(w / w.sum()), _uniform(generator, count), side="right")
         pick = np.minimum(pick, len(names) - 1)
         out = np.empty((count, self.height, self.width), dtype=np.bool_)
+        lattice = np.zeros((count, LATTICE_FIELDS), dtype=np.int64)
         for j, name in enumerate(names):  # one batched call per family
             sel = np.flatnonzero(pick == j)
             dens = (self.densities or {}).get(name, self.density)
-            maps = self._family(name, sel.size, generator, dens)
+            maps, lat = self._family(name, sel.size, generator, dens)
             if sel.size:
                 out[sel] = maps
-        return out
+                lattice[sel] = lat
+        return out, lattice
 
     def _rect(self, count: int, generator: torch.Generator) -> tuple[np.ndarray, ...]:
         h, w = self.height, self.width
@@ -281,16 +290,19 @@ class MapSampler:
         ox = np.minimum((u[:, 3] * (w - ww + 1)).astype(np.int64), w - ww)
         return oy, ox, hh, ww
 
-    def _family(self, name: str, count: int, generator: torch.Generator, density: Range) -> np.ndarray:
+    def _family(
+        self, name: str, count: int, generator: torch.Generator, density: Range
+    ) -> tuple[np.ndarray, np.ndarray]:
         h, w, p = self.height, self.width, self.params
+        lattice = np.zeros((count, LATTICE_FIELDS), dtype=np.int64)
         if name == "random" and self.size is None:
             if density[0] == density[1]:
-                return random_maps(count, h, w, density[0], generator)
+                return random_maps(count, h, w, density[0], generator), lattice
             d = _draw_float(_uniform(generator, count), density)
-            return random_maps_ranged(count, h, w, d, generator)
+            return random_maps_ranged(count, h, w, d, generator), lattice
         out = np.ones((count, h, w), dtype=np.bool_)
         if count == 0:
-            return out
+            return out, lattice
         oy, ox, hh, ww = self._rect(count, generator)
         if name == "random":
             for i in range(count):  # the inner rectangle, free, then the clutter below blocks its share
@@ -299,6 +311,9 @@ class MapSampler:
             corridor = _draw_int(_uniform(generator, count), p.corridor)
             cells = int(((hh - 1) // (corridor + 1)).max() * ((ww - 1) // (corridor + 1)).max()) + 1
             _carve_maze(out, oy, ox, hh, ww, corridor, _uniform(generator, count, max(cells, 1)))
+            pitch = corridor + 1
+            lattice[:] = np.stack([oy + 1, ox + 1, corridor, (hh - 1) // pitch, (ww - 1) // pitch], axis=1)
+            lattice[(lattice[:, 3] < 1) | (lattice[:, 4] < 1)] = 0  # too small to hold a block: no maze
         elif name == "rooms":
             u = _uniform(generator, count, 3)
             room = _draw_int(u[:, 0], p.room)
@@ -317,10 +332,11 @@ class MapSampler:
             raise ValueError(f"unknown map family {name!r} (known: {FAMILIES})")
         if density[1] > 0:
             flat = out.reshape(count, h * w)
-            _clutter(
-                flat, _uniform(generator, count, h * w), _draw_float(_uniform(generator, count), density)
-            )
-        return out
+            u = _uniform(generator, count, h * w)  # drawn before the probabilities
+            clutter = _draw_float(_uniform(generator, count), density)
+            _clutter(flat, u, clutter)
+            lattice[clutter > 0] = 0  # cluttered corridors: not a perfect maze any more
+        return out, lattice
 
 
 def map_sampler(m: MapSettings) -> MapSampler | None:
