@@ -19,6 +19,7 @@ from numba import njit
 from tensordict import tensorclass
 
 from hybridnav.maps.cells import rc_to_cell
+from hybridnav.maps.families import LATTICE_FIELDS
 from hybridnav.maps.random import random_maps
 from hybridnav.planning.astar import astar
 from hybridnav.planning.grid_search import (
@@ -32,7 +33,7 @@ from hybridnav.planning.grid_search import (
     padded_rows,
     unpadded_index,
 )
-from hybridnav.planning.lattice import FIRST_SID, LATTICE_FIELDS, TREE_ROWS, lattice_route, lattice_tree
+from hybridnav.planning.lattice import FIRST_SID, TREE_ROWS, lattice_route, lattice_tree
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 

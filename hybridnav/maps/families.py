@@ -37,9 +37,11 @@ from numba import njit
 
 from hybridnav.config import MapSettings, as_range
 from hybridnav.maps.random import random_maps, random_maps_ranged
-from hybridnav.planning.lattice import LATTICE_FIELDS
 
 FAMILIES = ("random", "maze", "rooms", "warehouse")
+#: a perfect maze's lattice, per world: (y0, x0, corridor, ny, nx), the top-left cell of its first block and
+#: the blocks' side and counts (:mod:`hybridnav.planning.lattice`); ny = 0 for any other map
+LATTICE_FIELDS = 5
 Range = tuple[float, float]
 
 

@@ -24,8 +24,6 @@ from numba import njit
 
 from hybridnav.planning.grid_search import OPEN_LIMIT, astar_padded
 
-LATTICE_FIELDS = 5  #: (y0, x0, corridor, ny, nx); ny = 0 marks a map that is not a perfect lattice maze
-
 # the rows of a tree array (TREE_ROWS, >= ny * nx) int64, one column per block
 PARENT = 0  #: the block's parent (-1 at the root, block 0)
 DEPTH = 1  #: its depth (-1: not reached)
