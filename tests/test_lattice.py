@@ -23,11 +23,11 @@ from hybridnav.planning.lattice import (
 from hybridnav.worlds import generate_worlds
 
 
-def _mazes(count, corridor, size=None, seed=0, canvas=48, density=(0.0, 0.0)):
+def _mazes(count, corridor, size=None, seed=0, canvas=(48, 48), density=(0.0, 0.0)):
     sampler = MapSampler(
         "maze",
-        canvas,
-        canvas,
+        canvas[0],
+        canvas[1],
         density=density,
         params=FamilyParams(corridor=corridor),
         size=size,
@@ -36,11 +36,18 @@ def _mazes(count, corridor, size=None, seed=0, canvas=48, density=(0.0, 0.0)):
 
 
 @pytest.mark.parametrize(
-    "corridor, size", [((1, 1), None), ((2, 2), None), ((3, 3), (20, 48)), ((1, 4), (12, 48))]
+    "corridor, size, canvas",
+    [
+        ((1, 1), None, (48, 48)),
+        ((2, 2), None, (48, 48)),
+        ((3, 3), (20, 48), (48, 48)),
+        ((1, 4), (12, 48), (48, 48)),
+        ((2, 3), None, (31, 57)),
+    ],
 )
-def test_corridor_search_returns_the_whole_map_a_star_route(corridor, size):
-    maps, lattice = _mazes(12, corridor, size, seed=corridor[1])
-    h = w = maps.shape[1]
+def test_corridor_search_returns_the_whole_map_a_star_route(corridor, size, canvas):
+    maps, lattice = _mazes(12, corridor, size, seed=corridor[1], canvas=canvas)
+    h, w = maps.shape[1:]
     assert (lattice[:, 3] > 0).all()
     rng = np.random.default_rng(7)
     cp = (h + 2) * (w + 2)
