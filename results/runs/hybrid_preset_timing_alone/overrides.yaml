@@ -1,0 +1,2 @@
+- +experiment=hybrid
+- train.progress=lines
