@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- model=cnn
+- seed=1
+- train.num_threads=1
+- train.progress=lines
