@@ -1,17 +1,18 @@
 """Shortest paths in perfect lattice mazes, searched only along the corridor that can hold them.
 
-A perfect lattice maze (:func:`hybridnav.maps.families` ``maze`` with no clutter) is a lattice of
+A perfect lattice maze (:mod:`hybridnav.maps.families`' ``maze`` with no clutter) is a lattice of
 ``corridor`` x ``corridor`` free blocks, pitch ``corridor + 1``, whose 1-cell walls are opened along a
 spanning tree of the blocks; every free cell lies in a block or in an opened wall (a gap). Between two
 cells the blocks a shortest path crosses are those of the tree path between their blocks: leaving that
 path means entering a branch and coming back through the same gap, which costs at least two extra moves.
 
-:func:`lattice_route` therefore frees only the blocks and gaps of the tree path, runs the same A*
-(:func:`hybridnav.planning.grid_search.astar_padded`) there, and blocks them again. The result is the
-route A* returns on the whole map, cell for cell: the cells it removes lie on no shortest path, so they
-neither set the parent of a cell that is on one nor change the order in which the cells on shortest
-paths are expanded (A* pops them in order of f, ties by its LIFO stacks, as before); the expanded set
-shrinks from most of the maze to the corridor. Nothing here imports torch or TorchRL.
+:func:`lattice_route` therefore frees only the blocks and gaps of the tree path and runs the same A*
+(:func:`hybridnav.planning.grid_search.astar_padded`) there. The result is the route A* returns on the
+whole map, cell for cell: the cells it leaves blocked lie on no shortest path, so they neither set the
+parent of a cell that is on one nor change the order in which A* pops the cells on shortest paths (in
+order of f, ties by its LIFO stacks); the expanded set shrinks from most of the maze to the corridor.
+Search ids fall by one from route to route, so a corridor freed for one search counts as blocked for
+every later one and nothing is cleared in between. Nothing here imports torch or TorchRL.
 
 A lattice is given as ``(y0, x0, corridor, ny, nx)``: the top-left cell of block 0 and the lattice's
 shape; block ``a * nx + b`` covers rows ``y0 + a * p ..`` and columns ``x0 + b * p ..`` (``p`` the pitch).
