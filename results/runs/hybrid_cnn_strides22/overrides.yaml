@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- model=cnn
+- model.strides=[2,2]
+- seed=1
+- train.progress=lines
