@@ -33,7 +33,7 @@ from hybridnav.planning.grid_search import (
     padded_rows,
     unpadded_index,
 )
-from hybridnav.planning.lattice import FIRST_SID, TREE_ROWS, lattice_route, lattice_tree
+from hybridnav.planning.lattice import FIRST_SID, blocked_marks, lattice_route, lattice_tree, tree_array
 
 MAX_ATTEMPTS = 64  # resampling rounds before a map is declared too small / too dense
 
@@ -199,12 +199,12 @@ def _plan(
     searches each route along its tree path's corridor (:func:`lattice_route`: the same routes)."""
     c = (h + 2) * (w + 2)
     mark = np.empty(c, np.int32)
-    corridor_mark = np.full(c, OPEN_LIMIT, np.int32)
+    corridor_mark = blocked_marks(h, w)
     sid = FIRST_SID
     g = np.zeros(c, np.int32)
     parent = np.zeros(c, np.int32)
     stack = np.empty(8 * c, np.int32)
-    tree = np.empty((TREE_ROWS, h * w), np.int64)
+    tree = tree_array(h, w)
     for i in range(lo, hi):
         n = descend(dist[i], h, w, start[i], path[i])
         for j in range(n, path.shape[1]):

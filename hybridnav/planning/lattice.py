@@ -121,27 +121,27 @@ def _endpoint(cell, w, lattice):
     return x, x + 1
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _set_up(mark, tree, corridor, wp, x, value):
+    """Set block ``x`` and the gap to its parent to ``value``; return the parent."""
+    _set_block(mark, tree, corridor, wp, x, value)
+    _set_gap(mark, tree, corridor, x, value)
+    return tree[PARENT, x]
+
+
 @njit(cache=True, nogil=True)
 def _set_corridor(mark, tree, corridor, wp, u, v, value):
     """Set the blocks and gaps of the tree path from block ``u`` to block ``v`` to ``value``."""
     du, dv = tree[DEPTH, u], tree[DEPTH, v]
     while du > dv:
-        _set_block(mark, tree, corridor, wp, u, value)
-        _set_gap(mark, tree, corridor, u, value)
-        u = tree[PARENT, u]
+        u = _set_up(mark, tree, corridor, wp, u, value)
         du -= 1
     while dv > du:
-        _set_block(mark, tree, corridor, wp, v, value)
-        _set_gap(mark, tree, corridor, v, value)
-        v = tree[PARENT, v]
+        v = _set_up(mark, tree, corridor, wp, v, value)
         dv -= 1
     while u != v:
-        _set_block(mark, tree, corridor, wp, u, value)
-        _set_gap(mark, tree, corridor, u, value)
-        u = tree[PARENT, u]
-        _set_block(mark, tree, corridor, wp, v, value)
-        _set_gap(mark, tree, corridor, v, value)
-        v = tree[PARENT, v]
+        u = _set_up(mark, tree, corridor, wp, u, value)
+        v = _set_up(mark, tree, corridor, wp, v, value)
     _set_block(mark, tree, corridor, wp, u, value)
 
 
@@ -180,12 +180,14 @@ def lattice_route(mark, rowof, h, w, lattice, tree, source, target, sid, g, par,
     return astar_padded(mark, rowof, h, w, source, target, sid, g, par, stack, out)
 
 
-def blocked_marks(h: int, w: int) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def blocked_marks(h, w):
     """A ``mark`` array for :func:`lattice_route`: every padded cell blocked, for search ids from
     :data:`FIRST_SID` down to 1."""
     return np.full((h + 2) * (w + 2), OPEN_LIMIT, np.int32)
 
 
-def tree_array(h: int, w: int) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def tree_array(h, w):
     """A ``tree`` array for :func:`lattice_tree` on an H x W map (room for any lattice on it)."""
     return np.empty((TREE_ROWS, h * w), np.int64)
