@@ -40,6 +40,7 @@ IMPLICIT_DEFAULTS = {
     "env.action_mask": EnvSettings.action_mask,
     "guidance.replan": GuidanceSettings.replan,
     "guidance.field": GuidanceSettings.field,
+    "guidance.field_goal": GuidanceSettings.field_goal,
     "fov.moving_value": -1.0,
     "algo.anneal_lr": False,
     "algo.ortho_init": PPOSettings.ortho_init,
@@ -47,7 +48,13 @@ IMPLICIT_DEFAULTS = {
 REQUIRED = ("algo", "model", "config", "frames", "obs_shape")
 #: What a model's inputs mean besides their shape: the actor reads ``"action_mask"`` exactly when it was
 #: trained with one, and the observation's values and guidance change meaning with these keys.
-INPUT_KEYS = ("env.action_mask", "fov.moving_value", "guidance.replan", "guidance.field")
+INPUT_KEYS = (
+    "env.action_mask",
+    "fov.moving_value",
+    "guidance.replan",
+    "guidance.field",
+    "guidance.field_goal",
+)
 
 
 def config_differences(

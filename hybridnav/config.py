@@ -140,6 +140,9 @@ class GuidanceSettings:
     #: static cells, outside the map and on cells cut off from the goal (needs ``replan``, whose reward
     #: reads the same field)
     field: bool = False
+    #: with ``field``, show the goal's own cell as 2, above every field value (the path guidance shows the
+    #: goal as 2 too); without it the goal is the one free cell with no neighbour closer to the goal
+    field_goal: bool = False
 
 
 @dataclass(frozen=True)
@@ -385,6 +388,10 @@ class ImitationSettings:
     #: loss weight of the states that show a moving obstacle within two moves of the robot (the only
     #: states whose next step can collide); every other state weighs 1, so 1 weighs all alike
     near_weight: float = 1.0
+    #: loss weight of the states that show the goal within ``goal_radius`` moves of the robot (Manhattan,
+    #: in the view); it multiplies ``near_weight`` where both apply, and 1 weighs all alike
+    goal_weight: float = 1.0
+    goal_radius: int = 3  #: moves from the robot within which the goal makes a state weigh ``goal_weight``
     minibatch_size: int = 1024  #: states per gradient step
     lr: float = 1e-3  #: Adam learning rate of the cloning loss
     #: ``constant``: every step at ``lr``; ``cosine``: each round's fit anneals the rate from ``lr`` to 0
@@ -818,6 +825,11 @@ def world_settings(cfg: Any) -> WorldSettings:
         raise ValueError(
             f"config key 'guidance.field' is true but guidance.replan={g.replan} and guidance.observe="
             f"{g.observe}: the distance field is shown in place of the re-anchored path; set both true"
+        )
+    if g.field_goal and not g.field:
+        raise ValueError(
+            "config key 'guidance.field_goal' is true but guidance.field is false: it marks the goal on the "
+            "distance field (the path guidance always shows the goal as 2); set guidance.field=true"
         )
     for key in ("r1", "r2", "r3", "r_collision", "r_terminal"):
         check_number(f"reward.{key}", getattr(r, key))

@@ -26,10 +26,12 @@ S, H = 15, 7
 SCALE = 2 * (S - 1)  # moves of the field's unit
 
 
-def expected_channel(env) -> torch.Tensor:
-    """The field channel from the world's goal distances, (N, S, S)."""
+def expected_channel(env, goal_mark: bool = False) -> torch.Tensor:
+    """The field channel from the world's goal distances, (N, S, S); with ``goal_mark`` 2 on the goal."""
     d = env.window_goal_distance().to(torch.float32)
     gain = ((d[:, H : H + 1, H : H + 1] - d) / SCALE).clamp(-1.0, 1.0)
+    if goal_mark:
+        gain = torch.where(d == 0, torch.full_like(gain, 2.0), gain)
     return torch.where(d < 0, torch.full_like(gain, -1.0), gain)
 
 
@@ -50,19 +52,27 @@ def test_the_channel_shows_how_much_closer_to_the_goal_each_cell_is():
     assert float(td["observation"][0, -1, H, H - 1]) == pytest.approx(-1 / SCALE)  # where it came from
 
 
-@pytest.mark.parametrize("family", ["maze", "warehouse"])
-def test_the_channel_matches_the_goal_distances_in_dynamic_rollouts(family):
-    cfg = compose_cfg(f"map={family}", "map.pool_size=16", "map.prefetch=false", "seed=3", *FIELD)
+@pytest.mark.parametrize(("family", "goal_mark"), [("maze", False), ("warehouse", False), ("rooms", True)])
+def test_the_channel_matches_the_goal_distances_in_dynamic_rollouts(family, goal_mark):
+    extra = ["guidance.field_goal=true"] if goal_mark else []
+    cfg = compose_cfg(f"map={family}", "map.pool_size=16", "map.prefetch=false", "seed=3", *FIELD, *extra)
     env = make_env(cfg, num_envs=8)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
-    obstacles_seen = False
+    obstacles_seen = goal_seen = False
     for _ in range(40):
-        assert torch.equal(td["observation"][:, -1], expected_channel(env))
+        assert torch.equal(td["observation"][:, -1], expected_channel(env, goal_mark))
         obstacles_seen |= bool((td["observation"][:, -2] == env.moving_value).any())
+        goal_seen |= bool((td["observation"][:, -1] == 2.0).any())
         td.set("action", torch.randint(0, 5, (8,), generator=gen))
         _, td = env.step_and_maybe_reset(td)
     assert obstacles_seen  # the view channel still shows the moving obstacles beside the field
+    assert goal_seen == goal_mark  # only the marked field shows a 2, and the rollouts see a goal
+
+
+def test_the_goal_mark_needs_the_field_and_names_the_key():
+    with pytest.raises(ValueError, match=r"guidance\.field_goal"):
+        settings("guidance.replan=true", "guidance.field_goal=true")
 
 
 def test_the_field_needs_the_re_anchored_guidance_and_names_the_key():

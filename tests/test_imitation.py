@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDict
 
 from hybridnav.env import GridNavEnv
+from hybridnav.experts import expert_actions
 from hybridnav.models import MLP
 from hybridnav.models.actors import greedy_policy
 from hybridnav.rollout.runner import EvaluationSet
@@ -166,6 +167,66 @@ def test_near_weight_counts_a_near_state_as_that_many_copies():
     assert not torch.allclose(weighted, plain, atol=1e-4)
 
 
+@pytest.mark.parametrize(
+    "guidance",
+    [
+        ("guidance.replan=true",),  # the path, the goal shown as 2
+        ("guidance.replan=true", "guidance.field=true"),  # the field: the goal found as its peak
+        ("guidance.replan=true", "guidance.field=true", "guidance.field_goal=true"),
+    ],
+)
+def test_goal_states_are_those_with_the_goal_within_the_radius(guidance):
+    """On the expert's own rollouts, GoalStates.mask agrees with the robot's Manhattan distance to its
+    goal in every state, for each radius, and the rollouts do come that close."""
+    cfg = compose_cfg("map=rooms", "map.pool_size=32", "map.prefetch=false", "seed=5", *guidance)
+    world = run_settings(cfg).world
+    env = GridNavEnv(world, num_envs=16)
+    steps = imitation.storage_steps(world)
+    goals = {r: imitation.GoalStates.of(world, steps, weight=2.0, radius=r) for r in (1, 3, 6)}
+    td = env.reset()
+    seen = dict.fromkeys(goals, 0)
+    for _ in range(120):
+        stored = (td["observation"] * steps).round().to(torch.int8)
+        state = env.state()
+        gy, gx = state.goal // env.width, state.goal % env.width
+        dist = (state.pos[:, 0] - gy).abs() + (state.pos[:, 1] - gx).abs()
+        for r, goal in goals.items():
+            assert torch.equal(goal.mask(stored), dist <= r), r
+            seen[r] += int((dist <= r).sum())
+        td.set("action", expert_actions("field_replan", env, td))
+        _, td = env.step_and_maybe_reset(td)
+    assert min(seen.values()) > 0, seen
+
+
+def test_goal_weight_multiplies_near_weight_as_copies():
+    """One full-batch step with near states weighted 3 and goal states weighted 2 is the step on the data
+    with each near state repeated 3 times, each goal state twice, and a state that is both 6 times."""
+    data = torch.Generator().manual_seed(4)
+    obs = torch.randint(-1, 2, (60, 6, 15, 15), generator=data, dtype=torch.int8)
+    obs[:, 5] = 0  # the latest guidance channel: no goal shown
+    obs[:20, 4, 7, 8] = 4  # states 0-19 show a moving obstacle next to the robot
+    obs[10:30, 5, 7, 9] = 4  # states 10-29 show the goal (2 in halves) two moves away
+    labels = torch.randint(0, 5, (60,), generator=data)
+    near = imitation.NearStates(channel=4, value=4, half=7, weight=3.0)
+    goal = imitation.GoalStates(channel=5, field=False, value=4, half=7, radius=2, weight=2.0)
+    assert goal.mask(obs).tolist() == [False] * 10 + [True] * 20 + [False] * 30
+
+    def one_step(o, lab, **weighting):
+        torch.manual_seed(0)
+        net = MLP((6, 15, 15), 5, hidden=16)
+        optimizer = torch.optim.SGD(net.parameters(), lr=0.5)
+        imitation._fit(
+            net, optimizer, o, lab, None, 1, o.shape[0], torch.Generator().manual_seed(2), **weighting
+        )
+        return torch.cat([p.detach().flatten() for p in net.parameters()])
+
+    copies = [3] * 10 + [6] * 10 + [2] * 10 + [1] * 30
+    index = torch.repeat_interleave(torch.arange(60), torch.tensor(copies))
+    weighted = one_step(obs, labels, near=near, goal=goal)
+    assert torch.allclose(weighted, one_step(obs[index], labels[index]), atol=1e-6)
+    assert not torch.allclose(weighted, one_step(obs, labels, near=near), atol=1e-4)
+
+
 def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restores_it():
     """With ``cosine`` the K optimizer steps of a fit run at lr * (1 + cos(pi k / K)) / 2; the base rate
     is back in place afterwards (the next round starts from it); ``constant`` keeps every step at lr."""
@@ -202,6 +263,9 @@ def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restore
         (["imitation.dynamic_density=1.5"], "imitation.dynamic_density"),
         (["imitation.fit_states=0"], "imitation.fit_states"),
         (["imitation.near_weight=0"], "imitation.near_weight"),
+        (["imitation.goal_weight=-2"], "imitation.goal_weight"),
+        (["imitation.goal_radius=0"], "imitation.goal_radius"),
+        (["imitation.goal_radius=7"], "imitation.goal_radius"),  # its neighbours would leave the 15 x 15 view
         (["imitation.lr_schedule=linear"], "imitation.lr_schedule"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],

@@ -84,6 +84,7 @@ class GridNavEnv(EnvBase):
       distance field instead of a path: ``(d(robot) - d(cell)) / (2 (S - 1))`` clipped to [-1, 1]
       for each cell (positive: closer to the goal than the robot), -1 on static cells, outside the map
       and on cells cut off from the goal; the same in every frame of a robot that does not move.
+      With ``guidance.field_goal = true`` as well, the goal's own cell shows 2 instead.
 
     After a reset all N_t frames equal the first one. Also in every output: ``"success"`` and
     ``"collision"``, bool (N, 1), what ended (or happened in) the last step.
@@ -188,6 +189,7 @@ class GridNavEnv(EnvBase):
         self._replan = s.guidance.replan
         self._replan_moves = 2 * (self.fov - 1)  # moves of the re-anchored path walked per frame
         self._field = s.guidance.field  # show the goal distance field (its scale: _replan_moves)
+        self._field_goal = s.guidance.field_goal  # and the goal's cell as 2
         self._make_specs()
         self.rng = torch.Generator(device=device)  # all randomness: the pool's draws and the obstacles'
         self.rng.manual_seed(s.seed)
@@ -369,10 +371,13 @@ class GridNavEnv(EnvBase):
     def _field_channel(self, idx: torch.Tensor, n: int) -> torch.Tensor:
         """(n, S, S) float32 guidance channel of ``guidance.field`` for the windows whose flat padded cells
         are ``idx`` (n * S * S,): how much closer to the goal each cell is than the robot (the window's
-        centre), in units of ``2 (S - 1)`` moves, clipped to [-1, 1]; -1 where the distance is -1."""
+        centre), in units of ``2 (S - 1)`` moves, clipped to [-1, 1]; -1 where the distance is -1; with
+        ``guidance.field_goal``, 2 on the goal."""
         s, h = self.fov, self.half
         d = self._dist_flat.index_select(0, idx).view(n, s, s).to(torch.float32)
         gain = (d[:, h : h + 1, h : h + 1] - d).div_(self._replan_moves).clamp_(-1.0, 1.0)
+        if self._field_goal:
+            gain.masked_fill_(d == 0, 2.0)
         return gain.masked_fill_(d < 0, -1.0)
 
     def _descent_code(

@@ -282,6 +282,18 @@ def _check_imitation(
     check_at_least("imitation.fit_states", im.fit_states, 1, allow_none=True)
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
     check_number("imitation.near_weight", im.near_weight, 0.0, strict_low=True)
+    check_number("imitation.goal_weight", im.goal_weight, 0.0, strict_low=True)
+    half = world.fov.size // 2
+    if (
+        not isinstance(im.goal_radius, int)
+        or isinstance(im.goal_radius, bool)
+        or not 1 <= im.goal_radius < half
+    ):
+        fail(
+            "imitation.goal_radius",
+            f"an integer in [1, {half - 1}] (fov.size={world.fov.size})",
+            im.goal_radius,
+        )
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
     check_choice("imitation.lr_schedule", im.lr_schedule, IMITATION_LR_SCHEDULES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:

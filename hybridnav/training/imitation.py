@@ -237,6 +237,50 @@ class NearStates:
         return torch.where(near, torch.tensor(self.weight), torch.tensor(1.0))
 
 
+@dataclass(frozen=True)
+class GoalStates:
+    """Which stored observations show the goal within ``radius`` moves (Manhattan, in the view) of the
+    robot, and their weight.
+
+    ``channel`` is the latest frame's guidance channel. On the path guidance the goal is the cell of value
+    2 (``value`` its int8 code). On ``guidance.field`` nothing marks the goal, so it is found as the one
+    free cell none of whose four neighbours is closer to the goal: each free cell's shown value is
+    ``d(robot) - d(cell)`` (in stored units, exact within the view's inner cells, where no value is
+    clipped), every free cell but the goal has a neighbour one move closer (shown one unit higher), and
+    static, outside and cut-off cells show ``blocked``, below every free cell's value."""
+
+    channel: int
+    field: bool
+    value: int  #: the goal's code on the path guidance; on the field, the code of a blocked cell
+    half: int
+    radius: int
+    weight: float
+
+    @classmethod
+    def of(cls, world: WorldSettings, steps_per_unit: int, weight: float, radius: int) -> GoalStates:
+        fov, field = world.fov, world.guidance.field
+        value = -steps_per_unit if field else 2 * steps_per_unit
+        return cls(fov.stack * 2 - 1, field, value, fov.size // 2, radius, weight)
+
+    def mask(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B,) bool: the goal within Manhattan distance ``radius`` of the centre in ``obs`` (B, C, S, S)."""
+        h, r = self.half, self.radius
+        if self.field:
+            g = obs[:, self.channel, h - r - 1 : h + r + 2, h - r - 1 : h + r + 2].to(torch.int16)
+            c = g[:, 1:-1, 1:-1]
+            goal = (c > self.value) & (g[:, :-2, 1:-1] < c) & (g[:, 2:, 1:-1] < c)
+            goal &= (g[:, 1:-1, :-2] < c) & (g[:, 1:-1, 2:] < c)
+        else:
+            goal = obs[:, self.channel, h - r : h + r + 1, h - r : h + r + 1] == self.value
+        d = torch.arange(-r, r + 1, device=obs.device).abs()
+        diamond = (d.unsqueeze(1) + d.unsqueeze(0)) <= r
+        return (goal & diamond).flatten(1).any(1)
+
+    def weights(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B,) float32 loss weights: ``weight`` on states near the goal, 1 elsewhere."""
+        return torch.where(self.mask(obs), torch.tensor(self.weight), torch.tensor(1.0))
+
+
 def _fit(
     net: nn.Module,
     optimizer: torch.optim.Optimizer,
@@ -250,13 +294,15 @@ def _fit(
     fit_states: int | None = None,
     near: NearStates | None = None,
     cosine: bool = False,
+    goal: GoalStates | None = None,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
     the last epoch's mean loss and accuracy. Each epoch visits ``fit_states`` states drawn without
     replacement (all M when None or larger). With (M, 5) bool ``labels`` (sets of best actions) the loss
     is minus the log of the set's total probability and a hit is a greedy action in the set. With
-    ``near``, each minibatch's loss is the mean weighted by :meth:`NearStates.weights` (the returned loss
-    stays the unweighted mean, comparable across weights). With ``cosine``, step ``k`` of the fit's
+    ``near`` and/or ``goal``, each minibatch's loss is the mean weighted by the product of
+    :meth:`NearStates.weights` and :meth:`GoalStates.weights` (the returned loss stays the unweighted
+    mean, comparable across weights). With ``cosine``, step ``k`` of the fit's
     ``K`` steps runs at ``lr * (1 + cos(pi * k / K)) / 2``, ``lr`` being the optimizer's base rate,
     so the fit ends at a rate near 0; the base rate is back in place when the fit returns."""
     m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
@@ -281,14 +327,15 @@ def _fit(
                     target[:, IDLE] |= ~target.any(1)
                 per_state = logits.logsumexp(-1) - logits.masked_fill(~target, -torch.inf).logsumexp(-1)
                 loss = per_state.mean()
-            elif near is None:
+            elif near is None and goal is None:
                 loss = nn.functional.cross_entropy(logits, target)
             else:
                 per_state = nn.functional.cross_entropy(logits, target, reduction="none")
                 loss = per_state.mean()
             objective = loss
-            if near is not None:
-                w = near.weights(stored)
+            if near is not None or goal is not None:
+                w = near.weights(stored) if near is not None else 1.0
+                w = w * goal.weights(stored) if goal is not None else w
                 objective = (per_state * w).sum() / w.sum()
             optimizer.zero_grad(set_to_none=True)
             objective.backward()
@@ -342,6 +389,11 @@ def warm_start(
     generator.manual_seed(seed + IMITATION_SEED_OFFSET)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
     near = None if settings.near_weight == 1.0 else NearStates.of(world, steps_per_unit, settings.near_weight)
+    goal = (
+        None
+        if settings.goal_weight == 1.0
+        else GoalStates.of(world, steps_per_unit, settings.goal_weight, settings.goal_radius)
+    )
     data = _Gathered(settings.rounds)
     stats: dict[str, float] = {}
     try:
@@ -374,6 +426,7 @@ def warm_start(
                 settings.fit_states,
                 near,
                 cosine=settings.lr_schedule == "cosine",
+                goal=goal,
             )
             stats = {
                 "imitation/loss": fit["loss"],
