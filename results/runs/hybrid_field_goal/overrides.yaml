@@ -1,0 +1,5 @@
+- +experiment=hybrid
+- guidance.field_goal=true
+- seed=1
+- train.num_threads=1
+- train.progress=lines

@@ -1,0 +1,6 @@
+- +experiment=hybrid
+- imitation.goal_weight=4
+- imitation.goal_radius=2
+- seed=1
+- train.num_threads=1
+- train.progress=lines
