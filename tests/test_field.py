@@ -97,6 +97,8 @@ def test_a_model_trained_on_the_field_is_refused_without_it():
         config_differences({"guidance": {"replan": True}}, {"guidance": {"replan": True}}, keys=INPUT_KEYS)
         == []
     )
+    marked = {"guidance": {"replan": True, "field": True, "field_goal": True}}
+    assert config_differences(marked, stored, keys=INPUT_KEYS) == [("guidance.field_goal", True, False)]
 
 
 def decoded_goal_distance(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
