@@ -1,0 +1,6 @@
+- +experiment=hybrid
+- model=cnn
+- model.hidden=256
+- seed=1
+- train.num_threads=1
+- train.progress=lines
