@@ -265,7 +265,8 @@ def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restore
         (["imitation.near_weight=0"], "imitation.near_weight"),
         (["imitation.goal_weight=-2"], "imitation.goal_weight"),
         (["imitation.goal_radius=0"], "imitation.goal_radius"),
-        (["imitation.goal_radius=7"], "imitation.goal_radius"),  # its neighbours would leave the 15 x 15 view
+        # with the weight on, the cells around the goal must lie inside the 15 x 15 view
+        (["imitation.goal_weight=2", "imitation.goal_radius=7"], "imitation.goal_radius"),
         (["imitation.lr_schedule=linear"], "imitation.lr_schedule"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],

@@ -103,6 +103,7 @@ def test_dynamic_env_without_guidance(tmp_path):
         "reward": False,
         "replan": False,
         "field": False,
+        "field_goal": False,
     }
     assert cfg["env"]["dynamic_density"] == 0.03
     assert TRAIN_TAGS <= set(scalar_tags(run))

@@ -283,15 +283,12 @@ def _check_imitation(
     check_number("imitation.lr", im.lr, 0.0, strict_low=True)
     check_number("imitation.near_weight", im.near_weight, 0.0, strict_low=True)
     check_number("imitation.goal_weight", im.goal_weight, 0.0, strict_low=True)
+    check_at_least("imitation.goal_radius", im.goal_radius, 1)
     half = world.fov.size // 2
-    if (
-        not isinstance(im.goal_radius, int)
-        or isinstance(im.goal_radius, bool)
-        or not 1 <= im.goal_radius < half
-    ):
+    if im.goal_weight != 1.0 and im.goal_radius >= half:  # the goal test reads each cell's 4 neighbours
         fail(
             "imitation.goal_radius",
-            f"an integer in [1, {half - 1}] (fov.size={world.fov.size})",
+            f"<= {half - 1} with imitation.goal_weight={im.goal_weight} (fov.size={world.fov.size})",
             im.goal_radius,
         )
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
