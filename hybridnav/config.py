@@ -424,6 +424,11 @@ class EvalSettings:
     #: learned policies: ``greedy`` (argmax) or ``sample`` (draw from the actor's distribution,
     #: torch's RNG seeded from ``seed``); classical policies take ``greedy`` only
     actions: str = "greedy"
+    #: the frozen-obstacle escape (:class:`~hybridnav.rollout.escape.FrozenEscape`): once the robot has
+    #: stood still ``escape_after`` steps beside moving obstacles none of which moved for as long, it
+    #: plans around them as walls for ``escape_steps`` steps; null = off (the policy alone)
+    escape_after: int | None = None
+    escape_steps: int = 6  #: steps of each escape, >= 1
 
 
 @dataclass(frozen=True)

@@ -205,6 +205,30 @@ def goal_replan_scores(
     return _safe_scores(field, safe_cells(static, moving) if reach is None else ~static & ~reach)
 
 
+def escape_actions(
+    static: torch.Tensor,
+    moving: torch.Tensor,
+    frozen: torch.Tensor,
+    avoid: torch.Tensor,
+    goal_dist: torch.Tensor,
+) -> torch.Tensor:
+    """The step of a frozen-obstacle escape: (N,) long actions.
+
+    :func:`goal_replan_actions` with the ``frozen`` obstacles (moving obstacles that have not moved for a
+    while) and the ``avoid`` cells (those the escape has stood on, which an obstacle it held up may enter
+    next) as static walls: the plan goes around them, and the robot may step next to a frozen obstacle
+    (never onto one), while it keeps off the cells of and next to the other moving obstacles.
+
+    Args:
+        static: (N, S, S) bool static obstacles or outside the map, in window coordinates.
+        moving: (N, S, S) bool cells of visible moving obstacles (``frozen`` among them).
+        frozen: (N, S, S) bool cells of the visible obstacles taken as walls.
+        avoid: (N, S, S) bool cells the robot must not step onto.
+        goal_dist: (N, S, S) long static goal distance of each window cell (-1 where none).
+    """
+    return first_best(goal_replan_scores(static | frozen | avoid, moving & ~frozen, goal_dist))
+
+
 def _safe_scores(field: torch.Tensor, safe: torch.Tensor) -> torch.Tensor:
     """(N, 5) ``field`` at the centre's neighbours in action order (idle: the centre), with the moves onto
     cells not ``safe`` scored below every reachable value."""

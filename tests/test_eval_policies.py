@@ -10,13 +10,17 @@ from hybridnav.env.grid_env import IDLE, RIGHT, GridNavEnv
 from hybridnav.evaluation import (
     AStarFollower,
     AStarReplan,
+    FieldReplanPolicy,
+    FovReplanPolicy,
     LearnedPolicy,
     RandomPolicy,
     evaluate,
     run_episodes,
 )
+from hybridnav.experts import escape_actions, goal_replan_actions
 from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
+from hybridnav.rollout.escape import FrozenEscape
 from hybridnav.rollout.metrics import read_episodes_csv
 from hybridnav.worlds import make_world
 
@@ -170,3 +174,72 @@ def test_learned_policy_adapter_reads_observation_and_returns_ids():
     )
     with pytest.raises(RuntimeError, match="shape"):
         LearnedPolicy(bad, "ppo").act(env, td, torch.ones(3, dtype=torch.bool))
+
+
+# ---------------------------------------------------------------- the frozen-obstacle escape
+DEADLOCK = """
+    ##########
+    S...AB...G
+    ..........
+    ##########
+"""  # a corridor two cells wide; the obstacles walk A -> B and B -> A: each wants the other's cell from
+# the first step, and a blocked obstacle at the end of its route turns straight back, so neither ever
+# moves. The only way past runs beside them, where no replanner steps next to a moving obstacle.
+
+
+@pytest.mark.parametrize("inner", [AStarReplan, FieldReplanPolicy, FovReplanPolicy])
+def test_escape_passes_obstacles_that_block_each_other_for_good(inner):
+    env = scenario_env(DEADLOCK, [("A", "B"), ("B", "A")])
+    alone = run_episodes(env, inner(), 1, record=1)
+    assert alone.records[0].timeout and not alone.records[0].collision
+    assert np.array_equal(alone.traces[0].obstacles[0], alone.traces[0].obstacles[-1])  # frozen all along
+
+    env = scenario_env(DEADLOCK, [("A", "B"), ("B", "A")])
+    policy = FrozenEscape(inner(), after=5, steps=6)
+    escaped = run_episodes(env, policy, 1, record=1).records[0]
+    assert escaped.success and not escaped.collision
+    assert policy.escape_steps > 0
+    assert escaped.steps < alone.records[0].steps
+
+
+def test_escape_leaves_a_policy_alone_while_obstacles_move():
+    env = scenario_env(HEAD_ON, [("A", "B")])
+    policy = FrozenEscape(AStarReplan(), after=3, steps=6)
+    with_escape = run_episodes(env, policy, 1).records[0]
+    env = scenario_env(HEAD_ON, [("A", "B")])
+    alone = run_episodes(env, AStarReplan(), 1).records[0]
+    assert policy.escape_steps == 0
+    assert (with_escape.steps, with_escape.success) == (alone.steps, alone.success)
+
+
+def test_escape_plans_past_frozen_obstacles_but_not_past_moving_ones():
+    s, h = 7, 3
+    static = torch.ones(1, s, s, dtype=torch.bool)
+    static[:, h - 1 : h + 1] = False  # a corridor of rows 2 and 3, the robot in row 3
+    cols = torch.arange(s).view(1, 1, s).expand(1, s, s)
+    goal_dist = torch.where(static, -1, 10 - cols)  # the goal lies to the right
+    moving = torch.zeros_like(static)
+    moving[0, h - 1, h + 1] = moving[0, h - 1, h + 2] = True  # a pair in the other lane, just ahead
+    none = torch.zeros_like(static)
+    assert int(goal_replan_actions(static, moving, goal_dist)[0]) == IDLE  # held up beside them
+    assert int(escape_actions(static, moving, moving, none, goal_dist)[0]) == RIGHT  # past the frozen pair
+    avoid = none.clone()
+    avoid[0, h, h + 1] = True  # the cell ahead is one the escape stood on: never stepped onto again
+    assert int(escape_actions(static, moving, moving, avoid, goal_dist)[0]) != RIGHT
+    # A pair that moves keeps its neighbours off limits.
+    assert int(escape_actions(static, moving, none, none, goal_dist)[0]) == IDLE
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (("eval.escape_after=0",), r"'eval\.escape_after' must be >= 1, got 0"),
+        (("eval.escape_after=5", "eval.escape_steps=0"), r"'eval\.escape_steps' must be >= 1, got 0"),
+    ],
+    ids=["after", "steps"],
+)
+def test_bad_escape_settings_are_refused_before_work(tmp_path, overrides, match):
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=match):
+        evaluate(compose_eval(*overrides), out, echo=False)
+    assert not out.exists()

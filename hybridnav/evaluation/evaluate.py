@@ -36,6 +36,7 @@ from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_set
 from hybridnav.files import write_atomic
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
 from hybridnav.rendering import EpisodeTrace, save_episode
+from hybridnav.rollout.escape import FrozenEscape
 from hybridnav.rollout.metrics import EpisodeRecord, format_table, summarize, write_episodes_csv
 from hybridnav.rollout.policies import (
     LEARNED,
@@ -80,6 +81,13 @@ def load_learned_policy(
         actor = ppo_actor(net, action_spec(device), masked)
         return LearnedPolicy(actor, name, ExplorationType.RANDOM), ckpt
     return LearnedPolicy(greedy_policy(net, masked), name), ckpt
+
+
+def with_escape(policy: Policy, ev: EvalSettings) -> Policy:
+    """``policy`` wrapped in the frozen-obstacle escape when ``eval.escape_after`` is set."""
+    if ev.escape_after is None:
+        return policy
+    return FrozenEscape(policy, ev.escape_after, ev.escape_steps)
 
 
 def build_policy(name: str, seed: int, device: str) -> Policy:
@@ -200,8 +208,9 @@ def _policy_and_config(
     learned policy the checkpoint's env config with the command line's groups and keys on top, checked
     against what the model was trained with."""
     if pol.name not in LEARNED:
-        return build_policy(pol.name, ev.seed, ev.device), None, composed
+        return with_escape(build_policy(pol.name, ev.seed, ev.device), ev), None, composed
     policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions)  # type: ignore[arg-type]
+    policy = with_escape(policy, ev)
     stored = ckpt["config"]
     train_seed = stored.get("seed")
     if train_seed is not None and train_seed == ev.seed:
@@ -299,4 +308,4 @@ def _write_outputs(
         )
 
 
-__all__ = ["EvalSettings", "build_policy", "evaluate", "load_learned_policy"]
+__all__ = ["EvalSettings", "build_policy", "evaluate", "load_learned_policy", "with_escape"]

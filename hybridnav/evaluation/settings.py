@@ -60,6 +60,8 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
     check_at_least("eval.trail", ev.trail, 0)
     check_at_least("eval.max_frames", ev.max_frames, 2)
     check_at_least("eval.cell_px", ev.cell_px, 1, allow_none=True)
+    check_at_least("eval.escape_after", ev.escape_after, 1, allow_none=True)
+    check_at_least("eval.escape_steps", ev.escape_steps, 1)
     check_device("eval.device", ev.device)
     check_choice("policy.name", pol.name, POLICIES)
     check_choice("eval.actions", ev.actions, ACTIONS)

@@ -1,0 +1,120 @@
+"""The frozen-obstacle escape: a wrapper that gets any policy out of waits that never end.
+
+Two moving obstacles can block each other for good (each wants the cell the other stands on, and a
+blocked obstacle at the end of its route turns straight back), and a robot held up beside a standing
+obstacle it may not pass (every replanner here and the shield keep off the cells next to a moving
+obstacle) waits with it until the episode times out. :class:`FrozenEscape` counts, per env and batched,
+how long the robot and every moving obstacle have stood on their cells. Once the robot has stood still
+``after`` steps with a moving obstacle within two cells and none of those obstacles moved for ``after``
+steps, it takes over for ``steps`` steps: :func:`hybridnav.experts.escape_actions` plans towards the goal
+with the frozen obstacles in view as walls, so the robot may pass next to them, and with the cells this
+escape has stood on as walls too (an obstacle the robot held up may follow into them). Otherwise the
+wrapped policy decides. What it reads is what the robot sees: the obstacles in its field of view over
+time and the static goal distance the guidance gives.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from hybridnav.env.grid_env import GridNavEnv
+from hybridnav.experts import escape_actions
+from hybridnav.rollout.policies import Policy
+from hybridnav.worlds import parked_cell
+
+NEAR = 2  #: an obstacle within this many rows and columns of the robot holds it up
+
+
+def window_mask(cells: torch.Tensor, valid: torch.Tensor, env: GridNavEnv) -> torch.Tensor:
+    """(N, S, S) bool: the flat map cells ``cells`` (N, M) where ``valid`` (N, M), in each robot's window."""
+    n, s, h = env.num_envs, env.fov, env.half
+    dr = cells // env.width - env.pos[:, :1]
+    dc = cells % env.width - env.pos[:, 1:]
+    inside = valid & (dr.abs() <= h) & (dc.abs() <= h)
+    index = torch.where(inside, (dr + h).clamp(0, s - 1) * s + (dc + h).clamp(0, s - 1), s * s)
+    out = torch.zeros(n, s * s + 1, dtype=torch.bool, device=cells.device)
+    out.scatter_(1, index, True)
+    return out[:, : s * s].view(n, s, s)
+
+
+class FrozenEscape(Policy):
+    """``inner`` with the frozen-obstacle escape (``eval.escape_after`` / ``eval.escape_steps``).
+
+    Args:
+        inner: the policy that decides outside escapes.
+        after: steps the robot and the obstacles near it must have stood still, >= 1.
+        steps: steps of each escape, >= 1.
+    """
+
+    def __init__(self, inner: Policy, after: int, steps: int) -> None:
+        if after < 1 or steps < 1:
+            raise ValueError(f"FrozenEscape: after and steps must be >= 1, got {after} and {steps}")
+        self.inner, self.after, self.steps = inner, after, steps
+        self.name = inner.name
+        self.batched = inner.batched
+        self.escape_steps = 0  #: escape steps taken (over all envs), for reports
+        self._n = -1
+
+    def _alloc(self, env: GridNavEnv) -> None:
+        n, dev = env.num_envs, env.device
+        self._n = n
+        self.robot = torch.full((n,), -1, dtype=torch.int64, device=dev)  # cell at the last step
+        self.robot_still = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.obstacles = env.obstacles.cell.clone()
+        self.obstacles_still = torch.zeros_like(self.obstacles)
+        self.left = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps still to take
+        self.stood = torch.full((n, self.steps), -1, dtype=torch.int64, device=dev)  # cells of the escape
+
+    def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
+        self.inner.reset(env, env_ids)
+        if self._n != env.num_envs:
+            self._alloc(env)
+        self.robot[env_ids] = -1
+        self.robot_still[env_ids] = 0
+        self.obstacles_still[env_ids] = 0
+        self.left[env_ids] = 0
+        self.stood[env_ids] = -1
+
+    def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
+        action = self.inner.act(env, td, active)
+        if self._n != env.num_envs:
+            self._alloc(env)
+        cell = env.robot_cell()
+        obstacles = env.obstacles.cell
+        self.robot_still = torch.where(cell == self.robot, self.robot_still + 1, 0)
+        self.obstacles_still = torch.where(obstacles == self.obstacles, self.obstacles_still + 1, 0)
+        self.robot, self.obstacles = cell, obstacles.clone()
+        on_map = obstacles < parked_cell(env.height, env.width)
+        dr = obstacles // env.width - env.pos[:, :1]
+        dc = obstacles % env.width - env.pos[:, 1:]
+        near = on_map & (dr.abs() <= NEAR) & (dc.abs() <= NEAR)
+        frozen = on_map & (self.obstacles_still >= self.after)
+        start = (
+            active
+            & (self.left == 0)
+            & (self.robot_still >= self.after)
+            & near.any(1)
+            & (frozen | ~near).all(1)
+        )
+        self.left = torch.where(start, self.steps, self.left)
+        self.stood = torch.where(start.unsqueeze(1), torch.full_like(self.stood, -1), self.stood)
+        escaping = active & (self.left > 0)
+        if not bool(escaping.any()):
+            return action
+        self.stood = torch.where(
+            escaping.unsqueeze(1), torch.cat([cell.unsqueeze(1), self.stood[:, :-1]], 1), self.stood
+        )
+        view = td.get("observation")[:, -2]
+        centre = torch.zeros_like(view, dtype=torch.bool)
+        centre[:, env.half, env.half] = True
+        escape = escape_actions(
+            view == 1.0,
+            view == env.moving_value,
+            window_mask(obstacles, frozen, env),
+            window_mask(self.stood, self.stood >= 0, env) & ~centre,
+            env.window_goal_distance(),
+        )
+        self.escape_steps += int(escaping.sum())
+        self.left = torch.where(escaping, self.left - 1, self.left)
+        return torch.where(escaping, escape, action)
