@@ -17,6 +17,7 @@ from hybridnav.evaluation import (
     evaluate,
     run_episodes,
 )
+from hybridnav.evaluation.report import label_of
 from hybridnav.experts import escape_actions, goal_replan_actions
 from hybridnav.maps import parse_ascii_map
 from hybridnav.planning import astar
@@ -243,3 +244,11 @@ def test_bad_escape_settings_are_refused_before_work(tmp_path, overrides, match)
     with pytest.raises(ValueError, match=match):
         evaluate(compose_eval(*overrides), out, echo=False)
     assert not out.exists()
+
+
+def test_eval_records_the_escape_and_reports_label_it(tmp_path):
+    overrides = ("policy=fov_replan", "map.height=12", "map.width=12", "eval.episodes=4", "eval.num_envs=2")
+    plain = evaluate(compose_eval(*overrides), tmp_path / "plain", echo=False)
+    result = evaluate(compose_eval(*overrides, "eval.escape_after=3"), tmp_path / "escape", echo=False)
+    assert result["config"]["eval"]["escape_after"] == 3 and plain["config"]["eval"]["escape_after"] is None
+    assert label_of(result) == "fov_replan (escape 3)" and label_of(plain) == "fov_replan"

@@ -100,11 +100,14 @@ def load_results(paths: Sequence[str | Path], dir_labels: bool = False) -> list[
 
 def label_of(result: dict[str, Any]) -> str:
     """``policy`` plus, for learned ones, the checkpoint's file name (and ``sampled`` for
-    ``eval.actions=sample``)."""
+    ``eval.actions=sample``), and ``escape N`` for a run with ``eval.escape_after=N``."""
     label = str(result["policy"])
     extra = [Path(result["checkpoint"]).stem] if result.get("checkpoint") else []
     if result.get("actions") == "sample":
         extra.append("sampled")
+    after = ((result.get("config") or {}).get("eval") or {}).get("escape_after")
+    if after is not None:
+        extra.append(f"escape {after}")
     return label + (f" ({', '.join(extra)})" if extra else "")
 
 

@@ -1,0 +1,6 @@
+- eval.progress=false
+- map=maze
+- eval.episodes=200
+- eval.pool_size=200
+- policy=field_replan
+- eval.escape_after=40
