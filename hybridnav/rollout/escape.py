@@ -21,16 +21,18 @@ from tensordict import TensorDictBase
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.experts import escape_actions
 from hybridnav.rollout.policies import Policy
-from hybridnav.worlds import parked_cell
 
 NEAR = 2  #: an obstacle within this many rows and columns of the robot holds it up
 
 
-def window_mask(cells: torch.Tensor, valid: torch.Tensor, env: GridNavEnv) -> torch.Tensor:
-    """(N, S, S) bool: the flat map cells ``cells`` (N, M) where ``valid`` (N, M), in each robot's window."""
-    n, s, h = env.num_envs, env.fov, env.half
-    dr = cells // env.width - env.pos[:, :1]
-    dc = cells % env.width - env.pos[:, 1:]
+def window_mask(
+    cells: torch.Tensor, valid: torch.Tensor, pos: torch.Tensor, width: int, fov: int
+) -> torch.Tensor:
+    """(N, S, S) bool: the flat map cells ``cells`` (N, M) where ``valid`` (N, M), in the ``fov`` x ``fov``
+    window around each robot's (row, col) ``pos`` (N, 2) on a map ``width`` columns wide."""
+    n, s, h = cells.shape[0], fov, fov // 2
+    dr = cells // width - pos[:, :1]
+    dc = cells % width - pos[:, 1:]
     inside = valid & (dr.abs() <= h) & (dc.abs() <= h)
     index = torch.where(inside, (dr + h).clamp(0, s - 1) * s + (dc + h).clamp(0, s - 1), s * s)
     out = torch.zeros(n, s * s + 1, dtype=torch.bool, device=cells.device)
@@ -61,7 +63,7 @@ class FrozenEscape(Policy):
         self._n = n
         self.robot = torch.full((n,), -1, dtype=torch.int64, device=dev)  # cell at the last step
         self.robot_still = torch.zeros(n, dtype=torch.int64, device=dev)
-        self.obstacles = env.obstacles.cell.clone()
+        self.obstacles = env.state().obstacle_cells
         self.obstacles_still = torch.zeros_like(self.obstacles)
         self.left = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps still to take
         self.stood = torch.full((n, self.steps), -1, dtype=torch.int64, device=dev)  # cells of the escape
@@ -80,14 +82,14 @@ class FrozenEscape(Policy):
         action = self.inner.act(env, td, active)
         if self._n != env.num_envs:
             self._alloc(env)
-        cell = env.robot_cell()
-        obstacles = env.obstacles.cell
+        state = env.state()
+        cell, pos, obstacles = state.cell, state.pos, state.obstacle_cells
         self.robot_still = torch.where(cell == self.robot, self.robot_still + 1, 0)
         self.obstacles_still = torch.where(obstacles == self.obstacles, self.obstacles_still + 1, 0)
-        self.robot, self.obstacles = cell, obstacles.clone()
-        on_map = obstacles < parked_cell(env.height, env.width)
-        dr = obstacles // env.width - env.pos[:, :1]
-        dc = obstacles % env.width - env.pos[:, 1:]
+        self.robot, self.obstacles = cell, obstacles
+        on_map = state.obstacle_active
+        dr = obstacles // env.width - pos[:, :1]
+        dc = obstacles % env.width - pos[:, 1:]
         near = on_map & (dr.abs() <= NEAR) & (dc.abs() <= NEAR)
         frozen = on_map & (self.obstacles_still >= self.after)
         start = (
@@ -111,8 +113,8 @@ class FrozenEscape(Policy):
         escape = escape_actions(
             view == 1.0,
             view == env.moving_value,
-            window_mask(obstacles, frozen, env),
-            window_mask(self.stood, self.stood >= 0, env) & ~centre,
+            window_mask(obstacles, frozen, pos, env.width, env.fov),
+            window_mask(self.stood, self.stood >= 0, pos, env.width, env.fov) & ~centre,
             env.window_goal_distance(),
         )
         self.escape_steps += int(escaping.sum())
