@@ -114,6 +114,20 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
       hybrid_layouts*) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
     esac
   done
+  # the frozen-obstacle escape (eval.escape_after=40): hybrid_shielded.pt everywhere, field_replan on the families
+  X="eval.escape_after=40"
+  L="policy=ppo checkpoint=models/hybrid_shielded.pt env.dynamic_density=0.01 $X"
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+      hydra.run.dir=results/layouts/movingai/$n/hybrid_shielded_escape
+  done
+  for fam in maze rooms warehouse; do
+    M="map=$fam eval.episodes=200 eval.pool_size=200"
+    $E $L $M hydra.run.dir=results/layouts/$fam/hybrid_shielded_escape
+    $E $M policy=field_replan $X hydra.run.dir=results/layouts/$fam/field_replan_escape
+  done
+  $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_shielded_escape
   for m in hybrid_random hybrid_random_shielded; do  # the models trained on random maps alone
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for fam in maze rooms warehouse; do
