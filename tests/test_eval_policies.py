@@ -200,6 +200,7 @@ def test_escape_passes_obstacles_that_block_each_other_for_good(inner):
     escaped = run_episodes(env, policy, 1, record=1).records[0]
     assert escaped.success and not escaped.collision
     assert policy.escape_steps > 0
+    assert escaped.escape_steps == policy.escape_steps and alone.records[0].escape_steps == 0
     assert escaped.steps < alone.records[0].steps
 
 
@@ -209,8 +210,20 @@ def test_escape_leaves_a_policy_alone_while_obstacles_move():
     with_escape = run_episodes(env, policy, 1).records[0]
     env = scenario_env(HEAD_ON, [("A", "B")])
     alone = run_episodes(env, AStarReplan(), 1).records[0]
-    assert policy.escape_steps == 0
+    assert policy.escape_steps == 0 and with_escape.escape_steps == 0
     assert (with_escape.steps, with_escape.success) == (alone.steps, alone.success)
+
+
+def test_escape_steps_are_counted_per_episode_and_restart_with_each():
+    # The record holds the escape steps of its own episode; a reset starts the next episode at 0.
+    env = scenario_env(DEADLOCK, [("A", "B"), ("B", "A")])
+    policy = FrozenEscape(AStarReplan(), after=5, steps=6)
+    records = run_episodes(env, policy, 1).records
+    assert policy.escape_steps == records[0].escape_steps > 0
+    total = policy.escape_steps
+    policy.reset(env, torch.arange(env.num_envs))
+    assert int(policy.episode_escape_steps().sum()) == 0 and policy.escape_steps == total
+    assert AStarReplan().episode_escape_steps() is None
 
 
 def test_escape_plans_past_frozen_obstacles_but_not_past_moving_ones():
@@ -252,3 +265,8 @@ def test_eval_records_the_escape_and_reports_label_it(tmp_path):
     result = evaluate(compose_eval(*overrides, "eval.escape_after=3"), tmp_path / "escape", echo=False)
     assert result["config"]["eval"]["escape_after"] == 3 and plain["config"]["eval"]["escape_after"] is None
     assert label_of(result) == "fov_replan (escape 3)" and label_of(plain) == "fov_replan"
+    rows = read_episodes_csv(tmp_path / "escape" / "episodes.csv")
+    assert result["escape_episodes"] == sum(r.escape_steps > 0 for r in rows)
+    assert result["escape_episodes_collided"] == sum(r.escape_steps > 0 and r.collision for r in rows)
+    assert "escape_episodes" not in plain
+    assert all(r.escape_steps == 0 for r in read_episodes_csv(tmp_path / "plain" / "episodes.csv"))

@@ -27,6 +27,7 @@ def rec(
     manhattan=5,
     ret=0.0,
     outcome=None,
+    escape_steps=0,
 ):
     if outcome is None:
         outcome = "success" if success else "collision_static" if collision else "timeout_wander"
@@ -42,6 +43,7 @@ def rec(
         optimal_length=optimal,
         manhattan=manhattan,
         ret=ret,
+        escape_steps=escape_steps,
     )
 
 
@@ -49,7 +51,7 @@ RECORDS = [
     rec(0, success=True, steps=10, optimal=8, manhattan=5, ret=170.0),  # cost 2.0, detour 25 %
     rec(1, success=True, steps=6, optimal=6, manhattan=6, ret=150.0),  # cost 1.0, detour 0 %
     rec(2, collision=True, steps=3, ret=-100.0, outcome="collision_moving_entered"),
-    rec(3, timeout=True, steps=40, ret=-40.0, outcome="timeout_stuck"),
+    rec(3, timeout=True, steps=40, ret=-40.0, outcome="timeout_stuck", escape_steps=6),
 ]
 
 
@@ -129,13 +131,16 @@ def test_episodes_csv_round_trip(tmp_path):
     for col in ("episode", "seed", "success", "collision", "outcome", "steps", "optimal_length", "return"):
         assert col in header
     assert read_episodes_csv(path) == RECORDS
-    assert [line.split(",")[-1] for line in path.read_text().splitlines()[1:]] == [r.outcome for r in RECORDS]
+    cells = [line.split(",") for line in path.read_text().splitlines()[1:]]
+    assert header.index("outcome") == 12  # the columns before it keep their positions
+    assert [c[12] for c in cells] == [r.outcome for r in RECORDS]
+    assert [int(c[header.index("escape_steps")]) for c in cells] == [r.escape_steps for r in RECORDS]
 
 
 def test_episodes_csv_without_outcomes_is_rejected(tmp_path):
     path = tmp_path / "old.csv"
     write_episodes_csv(RECORDS, path)
-    lines = [line.rsplit(",", 1)[0] for line in path.read_text().splitlines()]  # drop the last column
+    lines = [",".join(line.split(",")[:12]) for line in path.read_text().splitlines()]  # up to outcome
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ValueError, match=r"missing columns \['outcome'\]"):
         read_episodes_csv(path)

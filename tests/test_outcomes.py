@@ -279,6 +279,14 @@ def test_eval_files_carry_the_outcomes(tmp_path):
     assert out["outcome_params"] == {"stuck_window": STUCK_WINDOW, "stuck_max_cells": STUCK_MAX_CELLS}
     assert json.loads((tmp_path / "eval.json").read_text())["outcomes"] == out["outcomes"]
     assert out["actions"] is None  # a classical policy
+    # A file without the escape_steps column reads with 0 escape steps.
+    header, *lines = (tmp_path / "episodes.csv").read_text().splitlines()
+    cut = header.split(",").index("escape_steps")
+    older = tmp_path / "older.csv"
+    older.write_text(
+        "\n".join(",".join(x for k, x in enumerate(line.split(",")) if k != cut) for line in [header, *lines])
+    )
+    assert read_episodes_csv(older) == rows and all(r.escape_steps == 0 for r in rows)
 
 
 # ---------------------------------------------------------------- greedy vs sampled actions

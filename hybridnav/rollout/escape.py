@@ -67,6 +67,7 @@ class FrozenEscape(Policy):
         self.obstacles_still = torch.zeros_like(self.obstacles)
         self.left = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps still to take
         self.stood = torch.full((n, self.steps), -1, dtype=torch.int64, device=dev)  # cells of the escape
+        self.taken = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps in each env's episode
 
     def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
         self.inner.reset(env, env_ids)
@@ -77,6 +78,10 @@ class FrozenEscape(Policy):
         self.obstacles_still[env_ids] = 0
         self.left[env_ids] = 0
         self.stood[env_ids] = -1
+        self.taken[env_ids] = 0
+
+    def episode_escape_steps(self) -> torch.Tensor | None:
+        return self.taken if self._n > 0 else None
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         action = self.inner.act(env, td, active)
@@ -118,5 +123,6 @@ class FrozenEscape(Policy):
             env.window_goal_distance(),
         )
         self.escape_steps += int(escaping.sum())
+        self.taken += escaping.long()
         self.left = torch.where(escaping, self.left - 1, self.left)
         return torch.where(escaping, escape, action)

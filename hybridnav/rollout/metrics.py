@@ -59,6 +59,7 @@ class EpisodeRecord:
     optimal_length: int  #: moves on the static shortest path (the guidance), L
     manhattan: int  #: |start - goal|_1
     ret: float  #: undiscounted return (column ``return`` in the CSV)
+    escape_steps: int = 0  #: steps the frozen-obstacle escape drove (``eval.escape_after``; else 0)
 
     def __post_init__(self) -> None:
         o = self.outcome
@@ -97,8 +98,10 @@ CSV_COLUMNS = (
     "return",
     "moving_cost",
     "detour_percentage",
-    "outcome",  # last, so readers of the older columns by position keep working
+    "outcome",  # after the first columns, so readers of those by position keep working
+    "escape_steps",
 )
+OPTIONAL_COLUMNS = ("escape_steps",)  #: read as 0 from a file without them
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -211,12 +214,13 @@ def read_episodes_csv(path: str | Path) -> list[EpisodeRecord]:
     """Inverse of :func:`write_episodes_csv`.
 
     Raises:
-        ValueError: the file lacks some of :data:`CSV_COLUMNS` (e.g. one written before ``outcome``).
+        ValueError: the file lacks some of :data:`CSV_COLUMNS` (e.g. one written before ``outcome``);
+            :data:`OPTIONAL_COLUMNS` may be missing.
     """
     out = []
     with open(path, newline="") as fh:
         reader = csv.DictReader(fh)
-        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ())]
+        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ()) and c not in OPTIONAL_COLUMNS]
         if missing:
             raise ValueError(f"{path} is not an episodes.csv of eval.py: missing columns {missing}")
         for row in reader:
@@ -233,6 +237,7 @@ def read_episodes_csv(path: str | Path) -> list[EpisodeRecord]:
                     optimal_length=int(row["optimal_length"]),
                     manhattan=int(row["manhattan"]),
                     ret=float(row["return"]),
+                    escape_steps=int(row.get("escape_steps") or 0),
                 )
             )
     return out
@@ -263,6 +268,9 @@ def format_table(metrics: dict[str, Any], title: str = "") -> str:
     rows.append(("ms_per_step", f"{metrics['ms_per_step']:.3f}", ""))
     rows.append(("average_steps", _fmt(metrics["average_steps"]), ""))
     rows.append(("episodes", str(metrics["episodes"]), ""))
+    if "escape_episodes" in metrics:  # eval.escape_after: the episodes the escape drove in
+        rows.append(("escape_episodes", str(metrics["escape_episodes"]), ""))
+        rows.append(("escape_episodes_collided", str(metrics["escape_episodes_collided"]), ""))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows + [("", "value", "")])
     lines = [title] if title else []

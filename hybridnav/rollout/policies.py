@@ -64,6 +64,11 @@ class Policy:
         """Actions (N,) int64 for every env; only envs with ``active`` (N,) bool need a real decision."""
         raise NotImplementedError
 
+    def episode_escape_steps(self) -> torch.Tensor | None:
+        """(N,) steps the frozen-obstacle escape drove in each env's current episode (what
+        ``EpisodeRecord.escape_steps`` records); None for a policy without the escape."""
+        return None
+
 
 class AStarFollower(Policy):
     """Follow the static A* guidance of the current world, blind to moving obstacles.

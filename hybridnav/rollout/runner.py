@@ -122,7 +122,7 @@ def run_episodes(
         book.step(before, env.state(), action, out)
         ended = book.ended(out)
         if ended.numel():
-            book.finish(ended, out, policy.name, seed, progress)
+            book.finish(ended, out, policy.name, seed, progress, policy.episode_escape_steps())
             # Restart finished envs on the next worlds of the queue, never past the pool.
             restart = ended[: max(0, episodes - drawn)]
             book.active[ended] = False
@@ -227,9 +227,17 @@ class _Episodes:
         """(k,) the live envs whose episode ended in this step."""
         return (out["done"].reshape(self.env.num_envs).cpu() & self.active).nonzero().squeeze(1)
 
-    def finish(self, ended: torch.Tensor, out: TensorDictBase, policy: str, seed: int, progress) -> None:
+    def finish(
+        self,
+        ended: torch.Tensor,
+        out: TensorDictBase,
+        policy: str,
+        seed: int,
+        progress,
+        escape: torch.Tensor | None = None,
+    ) -> None:
         """Classify and record the episodes of the envs ``ended`` (they still hold their episodes' worlds:
-        the state describes them)."""
+        the state describes them); ``escape`` (N,): the escape steps of each env's episode, if any."""
         env, state, width, dev = self.env, self.state, self.width, self.env.device
         n = env.num_envs
         success = out["success"].reshape(n).cpu()
@@ -249,6 +257,7 @@ class _Episodes:
         ).tolist()
         start_cell, goal_cell = state.start.cpu(), state.goal.cpu()
         path_len, steps = state.path_len.cpu(), state.steps.cpu()
+        escaped = torch.zeros(n, dtype=torch.int64) if escape is None else escape.cpu()
         for j, i in enumerate(ended.tolist()):
             sr, sc = cell_to_rc(int(start_cell[i]), width)
             gr, gc = cell_to_rc(int(goal_cell[i]), width)
@@ -264,6 +273,7 @@ class _Episodes:
                 optimal_length=int(path_len[i]),
                 manhattan=abs(sr - gr) + abs(sc - gc),
                 ret=float(self.ret[i]),
+                escape_steps=int(escaped[i]),
             )
             self.records.append(rec)
             if i in self.traces:
