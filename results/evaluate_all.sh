@@ -2,13 +2,13 @@
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
 # Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical
-# layouts tables (default: all; `tables` regenerates every table and figure from the committed eval.json
+# layouts escape tables (default: all; `tables` regenerates every table and figure from the committed eval.json
 # files alone). Each eval.json also records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
 EM="python eval.py -m eval.progress=false"  # a multirun: Hydra takes -m before the overrides
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts tables}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts escape tables}")
 sections=(${sections[@]})
 # Learned models are scored on the worlds named here, whatever map and traffic they were trained on
 # (hybrid.pt was trained on the map-family mixture: without $R it would be scored on that mixture).
@@ -99,6 +99,25 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
     done
   done
 fi
+escape() {  # the frozen-obstacle escape (eval.escape_after=40): the two models, field_replan on the families
+  X="eval.escape_after=40"
+  for m in hybrid hybrid_shielded; do
+    L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01 $X"
+    for f in data/movingai/*.map; do
+      n=$(basename "$f" .map)
+      $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+        hydra.run.dir=results/layouts/movingai/$n/${m}_escape
+    done
+    for fam in maze rooms warehouse; do
+      $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/${m}_escape
+    done
+    $E $L map=random hydra.run.dir=results/layouts/random50/${m}_escape
+  done
+  for fam in maze rooms warehouse; do
+    $E map=$fam eval.episodes=200 eval.pool_size=200 policy=field_replan $X \
+      hydra.run.dir=results/layouts/$fam/field_replan_escape
+  done
+}
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
   for m in hybrid_layouts hybrid_layouts_shielded hybrid hybrid_shielded; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
@@ -114,20 +133,6 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
       hybrid_layouts*) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
     esac
   done
-  # the frozen-obstacle escape (eval.escape_after=40): hybrid_shielded.pt everywhere, field_replan on the families
-  X="eval.escape_after=40"
-  L="policy=ppo checkpoint=models/hybrid_shielded.pt env.dynamic_density=0.01 $X"
-  for f in data/movingai/*.map; do
-    n=$(basename "$f" .map)
-    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-      hydra.run.dir=results/layouts/movingai/$n/hybrid_shielded_escape
-  done
-  for fam in maze rooms warehouse; do
-    M="map=$fam eval.episodes=200 eval.pool_size=200"
-    $E $L $M hydra.run.dir=results/layouts/$fam/hybrid_shielded_escape
-    $E $M policy=field_replan $X hydra.run.dir=results/layouts/$fam/field_replan_escape
-  done
-  $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_shielded_escape
   for m in hybrid_random hybrid_random_shielded; do  # the models trained on random maps alone
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for fam in maze rooms warehouse; do
@@ -136,6 +141,7 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
     $E $L map=random hydra.run.dir=results/layouts/random50/$m
   done
 fi
+if has escape; then escape; fi
 if has tables; then  # every table between results markers, and its figure, from the eval.json files
   D="--readme docs/results.md --dir-labels"
   tmp=$(mktemp -d)
