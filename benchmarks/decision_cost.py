@@ -13,6 +13,11 @@ of decisions/s (and the slowest and fastest round) and the ratio learned / ``ast
 
     python benchmarks/decision_cost.py                                   # 50, 100, 200, 256 a side
     python benchmarks/decision_cost.py --sizes 50 256 --rounds 3 --steps 10 --num-envs 64 --json cost.json
+    python benchmarks/decision_cost.py --escape-after 40   # also the learned planner in the escape wrapper
+
+``--escape-after N`` adds a fourth policy, the learned planner wrapped in the frozen-obstacle escape
+(:class:`hybridnav.rollout.escape.FrozenEscape`, ``eval.escape_after=N``), on its own envs: its rate
+against the learned planner's is what the wrapper's bookkeeping (and any escape it drives) costs.
 
 Torch runs on ``--threads`` threads (1 by default). A benchmark, not a test: nothing is asserted.
 """
@@ -36,6 +41,7 @@ from hybridnav.config import EnvSettings, world_settings
 from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation import load_learned_policy
 from hybridnav.evaluation.settings import merge_env_config
+from hybridnav.rollout.escape import FrozenEscape
 from hybridnav.rollout.policies import AStarReplan, FovReplanPolicy, Policy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,12 +93,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--checkpoint", default=str(ROOT / "models" / "hybrid.pt"), help="learned planner")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--json", default=None, help="also write the raw figures to this file")
+    parser.add_argument(
+        "--escape-after", type=int, default=None, help="also time the learned planner with the escape"
+    )
+    parser.add_argument("--escape-steps", type=int, default=6, help="steps of each escape")
     args = parser.parse_args(argv)
+    if args.escape_after is not None and (args.escape_after < 1 or args.escape_steps < 1):
+        got = f"{args.escape_after} and {args.escape_steps}"
+        parser.error(f"--escape-after and --escape-steps must be >= 1, got {got}")
     torch.set_num_threads(args.threads)
 
     learned, ckpt = load_learned_policy(args.checkpoint, "ppo", "cpu")
     stored = ckpt["config"]
-    names = ("learned", "astar_replan", "fov_replan")
+    names: tuple[str, ...] = ("learned", "astar_replan", "fov_replan")
+    if args.escape_after is not None:
+        names += ("learned_escape",)
     runners: dict[tuple[int, str], Runner] = {}
     for size in args.sizes:
         policies: dict[str, Policy] = {
@@ -100,6 +115,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "astar_replan": AStarReplan(),
             "fov_replan": FovReplanPolicy(),
         }
+        if args.escape_after is not None:  # one wrapper per size: it keeps per-env counters
+            policies["learned_escape"] = FrozenEscape(learned, args.escape_after, args.escape_steps)
         for name in names:
             runners[(size, name)] = Runner(policies[name], make_env(size, stored, args.num_envs))
             runners[(size, name)].run(2)  # warm-up: compilation, first touch of the arrays
@@ -118,10 +135,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             got = rates[(size, name)]
             row[name] = {"median": statistics.median(got), "min": min(got), "max": max(got)}
         row["ratio_learned_astar_replan"] = row["learned"]["median"] / row["astar_replan"]["median"]
+        if "learned_escape" in row:
+            row["ratio_escape_learned"] = row["learned_escape"]["median"] / row["learned"]["median"]
         rows.append(row)
-    head = "| map | learned (decisions/s) | astar_replan | fov_replan | learned / astar_replan |"
+    head = "| map | learned (decisions/s) | astar_replan | fov_replan |"
+    head += " learned + escape |" if "learned_escape" in names else ""
+    head += " learned / astar_replan |"
     print(f"\n{Path(args.checkpoint).name}, {args.num_envs} envs, {args.rounds} rounds x {args.steps} steps")
-    print(head + "\n|---|---:|---:|---:|---:|")
+    print(head + "\n|---|" + "---:|" * (len(names) + 1))
     for row in rows:
         cells = [f"{row[n]['median']:,.0f} ({row[n]['min']:,.0f}-{row[n]['max']:,.0f})" for n in names]
         s = row["size"]
@@ -132,6 +153,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "steps": args.steps,
         "rounds": args.rounds,
         "threads": args.threads,
+        "escape_after": args.escape_after,
+        "escape_steps": args.escape_steps if args.escape_after is not None else None,
         "machine": {
             "cpu_count": os.cpu_count(),
             "python": platform.python_version(),
