@@ -55,7 +55,7 @@ class FrozenEscape(Policy):
         self.inner, self.after, self.steps = inner, after, steps
         self.name = inner.name
         self.batched = inner.batched
-        self.escape_steps = 0  #: escape steps taken (over all envs), for reports
+        self.escape_steps = 0  #: escape steps taken over all envs and episodes (``taken``: per episode)
         self._n = -1
 
     def _alloc(self, env: GridNavEnv) -> None:
