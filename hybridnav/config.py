@@ -403,6 +403,9 @@ class ImitationSettings:
     #: what counts as the expert's answer: ``first`` its own action (the first best move in action order);
     #: ``any`` every action it rates best (the loss is minus the log of their total probability)
     ties: str = "first"
+    #: ``model=gru``: steps of each truncated-backprop window the fit replays the cell over (the state
+    #: carried from window to window along each env's row, its gradient cut at the window's start)
+    sequence_length: int = 32
 
 
 # ---------------------------------------------------------------------------------------- eval groups

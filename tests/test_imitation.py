@@ -268,6 +268,7 @@ def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restore
         # with the weight on, the cells around the goal must lie inside the 15 x 15 view
         (["imitation.goal_weight=2", "imitation.goal_radius=7"], "imitation.goal_radius"),
         (["imitation.lr_schedule=linear"], "imitation.lr_schedule"),
+        (["imitation.sequence_length=0"], "imitation.sequence_length"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

@@ -1,4 +1,5 @@
-"""model=gru: the recurrent state is carried by the collector, replayed by PPO, carried by the runner."""
+"""model=gru: the recurrent state is carried by the collector, replayed by PPO, carried by the runner
+(the imitation warm start's sequences: tests/test_recurrent_imitation.py)."""
 
 from __future__ import annotations
 
@@ -123,6 +124,18 @@ def test_ppo_update_trains_the_shared_recurrent_network():
     assert all(moved)  # encoder, cell and both heads
 
 
+def test_critic_only_update_keeps_the_shared_trunk_and_the_actor_head():
+    algo, batch = _collected("gru")
+    net = algo.actor_net
+    kept = {n: p.detach().clone() for n, p in net.named_parameters() if not n.startswith("critic_head")}
+    head = [p.detach().clone() for p in net.critic_head.parameters()]
+    algo.update(batch, train_actor=False)  # as after an imitation warm start
+    for name, p in net.named_parameters():
+        if name in kept:
+            assert torch.equal(p, kept[name]), f"{name} moved in a critic-only update"
+    assert all(not torch.equal(a, b) for a, b in zip(head, net.critic_head.parameters(), strict=True))
+
+
 def test_learned_policy_carries_the_state_across_steps_and_resets_it_per_episode():
     cfg = compose_cfg("model=gru", *SHORT)
     s = run_settings(cfg)
@@ -153,9 +166,13 @@ def _csv_last(path):
         return float(list(csv.reader(f))[-1][1])
 
 
-def test_train_and_reload_a_gru_checkpoint_give_the_same_greedy_evaluation(tmp_path):
+@pytest.mark.parametrize("warm", [None, "reactive"])
+def test_train_and_reload_a_gru_checkpoint_give_the_same_greedy_evaluation(tmp_path, warm):
     overrides = [*TINY_RUN, "model=gru", "model.hidden=32", "model.memory=32", "algo.minibatch_size=64"]
     overrides += ["train.total_frames=512", "train.eval_episodes=8", "logger=csv"]
+    if warm is not None:  # a sequence warm start first, then the critic-only batches
+        overrides += [f"train.imitation={warm}", "imitation.rounds=2", "imitation.frames_per_round=1024"]
+        overrides += ["imitation.num_envs=32", "imitation.critic_warmup_batches=1"]
     cfg = compose_cfg(*overrides)
     result = train(cfg, tmp_path)
     policy, config = load_policy(result.checkpoint)  # torch.load(weights_only=True)
@@ -163,6 +180,7 @@ def test_train_and_reload_a_gru_checkpoint_give_the_same_greedy_evaluation(tmp_p
     evaluator = EvaluationSet(s.world, s.train.eval_episodes, s.seed + s.train.eval_seed_offset)
     metrics = evaluator.run(policy).metrics()
     scalars = tmp_path / "csv" / "scalars" / "eval"
+    assert config["train"]["imitation"] == warm
     assert metrics["success_rate"] == result.last_eval_success
     assert metrics["average_steps"] == pytest.approx(_csv_last(scalars / "episode_length.csv"))
     assert metrics["average_reward"] == pytest.approx(_csv_last(scalars / "episode_reward.csv"))
@@ -171,7 +189,10 @@ def test_train_and_reload_a_gru_checkpoint_give_the_same_greedy_evaluation(tmp_p
 @pytest.mark.parametrize(
     ("overrides", "key"),
     [
-        (["train.imitation=fov_replan"], "train.imitation"),
+        # the sequence warm start fits the expert's own action at every step, each weighing the same
+        (["train.imitation=fov_replan", "imitation.near_weight=3"], "imitation.near_weight"),
+        (["train.imitation=fov_replan", "imitation.goal_weight=2"], "imitation.goal_weight"),
+        (["train.imitation=fov_replan", "imitation.ties=any"], "imitation.ties"),
         (["algo=dqn"], "model.name"),
         (["train.collector=multi"], "train.collector"),
         (["train.num_envs=64", "algo.minibatch_size=64"], "algo.minibatch_size"),  # 128-step rows
@@ -183,3 +204,9 @@ def test_train_and_reload_a_gru_checkpoint_give_the_same_greedy_evaluation(tmp_p
 def test_gru_config_errors_name_the_key(overrides, key):
     with pytest.raises(ValueError, match=rf"'{key}'"):
         run_settings(compose_cfg("model=gru", *overrides))
+
+
+def test_gru_takes_an_imitation_warm_start():
+    field = ["guidance.replan=true", "guidance.field=true"]
+    s = run_settings(compose_cfg("model=gru", "train.imitation=field_replan", *field))
+    assert s.train.imitation == "field_replan" and s.imitation.sequence_length == 32

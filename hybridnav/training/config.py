@@ -276,7 +276,7 @@ def _check_dqn(a: DQNSettings) -> None:
 def _check_imitation(
     im: ImitationSettings, t: TrainSettings, algo: PPOSettings | DQNSettings, world: WorldSettings
 ) -> None:
-    for key in ("rounds", "frames_per_round", "epochs", "minibatch_size", "num_envs"):
+    for key in ("rounds", "frames_per_round", "epochs", "minibatch_size", "num_envs", "sequence_length"):
         check_at_least(f"imitation.{key}", getattr(im, key), 1)
     check_at_least("imitation.critic_warmup_batches", im.critic_warmup_batches, 0)
     check_at_least("imitation.fit_states", im.fit_states, 1, allow_none=True)
@@ -304,8 +304,11 @@ def _check_imitation(
         check_storable(world)
 
 
-def _check_recurrent(m: RecurrentSettings, t: TrainSettings, algo: PPOSettings | DQNSettings) -> None:
-    """``model=gru``: PPO from scratch on one collector, minibatches of whole env rows."""
+def _check_recurrent(
+    m: RecurrentSettings, t: TrainSettings, algo: PPOSettings | DQNSettings, im: ImitationSettings
+) -> None:
+    """``model=gru``: PPO (from scratch or after a sequence warm start) on one collector, minibatches of
+    whole env rows."""
     check_choice("model.cell", m.cell, RECURRENT_CELLS)
     check_choice("model.encoder", m.encoder, ("mlp", "cnn"))
     check_at_least("model.memory", m.memory, 1)
@@ -313,11 +316,17 @@ def _check_recurrent(m: RecurrentSettings, t: TrainSettings, algo: PPOSettings |
         raise ValueError(
             f"config key 'model.name' is 'gru' (a recurrent PPO policy), but algo.name is {algo.name!r}"
         )
-    if t.imitation is not None:
-        raise ValueError(
-            f"config key 'train.imitation' ({t.imitation!r}) is not supported with model.name='gru' "
-            "(the warm start fits single steps, not sequences); set train.imitation=null"
-        )
+    if t.imitation is not None:  # the sequence fit weighs every step alike and takes the expert's action
+        for key, value, plain in (
+            ("imitation.near_weight", im.near_weight, 1.0),
+            ("imitation.goal_weight", im.goal_weight, 1.0),
+            ("imitation.ties", im.ties, "first"),
+        ):
+            if value != plain:
+                raise ValueError(
+                    f"config key '{key}' must be {plain!r} with model.name='gru' and train.imitation "
+                    f"(the recurrent warm start fits sequences of the expert's own actions), got {value!r}"
+                )
     if t.collector != "single":
         raise ValueError(
             f"config key 'train.collector' must be 'single' with model.name='gru', got {t.collector!r}"
@@ -390,9 +399,9 @@ def run_settings(cfg: Any) -> RunSettings:
     check_choice("model.name", model_name, MODEL_SCHEMAS)
     model = typed(MODEL_SCHEMAS[model_name], "model", model_node)
     _check_model(model)
-    if isinstance(model, RecurrentSettings):
-        _check_recurrent(model, train, algo)
     logger = _logger(config_node(cfg, "logger"))
     imitation = typed(ImitationSettings, "imitation", config_node(cfg, "imitation"))
+    if isinstance(model, RecurrentSettings):
+        _check_recurrent(model, train, algo, imitation)
     _check_imitation(imitation, train, algo, world)
     return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger, imitation=imitation)

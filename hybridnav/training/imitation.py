@@ -7,6 +7,11 @@ covers the states the greedy policy reaches and their neighbours) while the expe
 gathered so far. PPO then starts from these weights. The states are collected by TorchRL's collector,
 the one that collects PPO's batches, with a policy that writes the expert's label beside the action.
 
+A recurrent learner (``model=gru``) drives with its state carried from step to step and restarted at
+every episode start; its data is kept as each env's rows of consecutive steps, and the fit replays them
+as sequences (truncated backpropagation through time, :func:`_fit_sequences`), so the cell learns from
+the states its own memory reaches.
+
 The experts (:mod:`hybridnav.experts`) are tensor programs over the whole batch, so labelling costs
 about as much as stepping the env. Observations are stored exactly as ``int8`` multiples of a step
 (:func:`storage_steps`): twice the value by default, where every observation value is a multiple of 0.5
@@ -23,16 +28,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import Binary, Composite
+from torchrl.envs import InitTracker, TransformedEnv
+from torchrl.modules import set_recurrent_mode
 
 from hybridnav.config import ImitationSettings, WorldSettings
 from hybridnav.env import GridNavEnv
 from hybridnav.experts import EXPERTS, IDLE, MOVES, expert_label
 from hybridnav.models.actors import masked_scores
+from hybridnav.models.recurrent import INIT_KEY, MEMORY_KEY, RecurrentNetworks
 
 log = logging.getLogger("hybridnav.train")
 
@@ -81,6 +89,13 @@ class _Labeller(TensorDictModuleBase):
             if "action_mask" in env.observation_spec.keys()
             else ["observation"]
         )
+        # a recurrent learner (model=gru) keeps each env's state here from step to step; the collector's
+        # env marks episode starts ("is_init", an InitTracker), where the cell starts from zero
+        self.recurrent = isinstance(learner, RecurrentNetworks)
+        if self.recurrent:
+            self.in_keys = [*self.in_keys, INIT_KEY]
+            self.logits = learner.logits_module()
+        self.state: dict[str, torch.Tensor] = {}
         self.out_keys = ["action", "expert_action", "expert_choices"]
         self.spec = Composite(
             action=env.action_spec.clone(),
@@ -96,7 +111,14 @@ class _Labeller(TensorDictModuleBase):
         if self.learner is None:
             action = label
         else:
-            logits = masked_scores(self.learner(td.get("observation")), td.get("action_mask", None))
+            if self.recurrent:
+                inputs = td.select("observation", INIT_KEY).update(self.state)  # none at the first step
+                out = self.logits(inputs)
+                self.state = {k: out.get(("next", k)) for k in self.learner.state_keys}
+                scores = out.get("logits")
+            else:
+                scores = self.learner(td.get("observation"))
+            logits = masked_scores(scores, td.get("action_mask", None))
             sampled = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator).squeeze(1)
             action = torch.where(self.greedy_half, logits.argmax(-1), sampled)
         return td.set("expert_action", label).set("expert_choices", choices).set("action", action)
@@ -118,17 +140,23 @@ def _collect(
     generator: torch.Generator,
     steps_per_unit: int = 2,
     choices: bool = False,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, dict[str, float]]:
+    sequences: bool = False,
+) -> tuple[torch.Tensor, ...]:
     """``frames`` labelled states (rounded up to whole steps of all envs), collected by TorchRL's
     collector from a fresh reset of ``env``: (obs int8 (M, C, S, S) in units of ``1 / steps_per_unit``,
     labels (M,) long expert actions, or with ``choices`` (M, 5) bool the sets of actions it rates best,
-    masks (M, 5) bool or None), in step order (step t's envs before step t + 1's)."""
+    masks (M, 5) bool or None, stats), in step order (step t's envs before step t + 1's).
+
+    With ``sequences`` (a recurrent learner's data) every field keeps each env's row in visiting order
+    instead, (N, T, ...), and a fifth tensor (N, T) bool before the stats marks the steps that start
+    an episode (each row's first step, and every step after one that ended an episode)."""
     n = env.num_envs
     steps = -(-frames // n)
     chunk = _steps_per_batch(steps, n)
+    labeller = _Labeller(env, expert, learner, generator)
     collector = Collector(
-        env,
-        _Labeller(env, expert, learner, generator),
+        TransformedEnv(env, InitTracker()) if labeller.recurrent else env,
+        labeller,
         frames_per_batch=chunk * n,
         total_frames=-1,  # a finite budget would close the env after the last batch
         device=env.device,
@@ -137,11 +165,12 @@ def _collect(
         track_traj_ids=False,
         return_same_td=True,  # each batch is stored (as int8, or cloned) before the next one
     )
-    obs_buf, lab_buf, mask_buf = [], [], []
+    obs_buf, lab_buf, mask_buf, done_buf = [], [], [], []
     agree = episodes = successes = 0
     try:
         for _, batch in zip(range(steps // chunk), collector, strict=False):  # range first: no extra batch
-            step_major = batch.transpose(0, 1)  # (T, N): the order the states were visited in
+            # (T, N): the order the states were visited in; (N, T) rows of each env's steps for sequences
+            step_major = batch if sequences else batch.transpose(0, 1)
             obs = step_major.get("observation")  # (T, N, C, S, S)
             stored = (obs * steps_per_unit).round_().to(torch.int8)
             obs_buf.append(stored.reshape(-1, *obs.shape[2:]))
@@ -152,6 +181,8 @@ def _collect(
             if "action_mask" in batch.keys():
                 mask_buf.append(step_major.get("action_mask").reshape(label.shape[0], -1).clone())
             agree += int((step_major.get("action").reshape(-1) == label).sum())
+            if sequences:
+                done_buf.append(batch.get(("next", "done")).reshape(n, -1).clone())
             done = batch.get(("next", "done")).reshape(-1)
             episodes += int(done.sum())
             successes += int(batch.get(("next", "success")).reshape(-1)[done].sum())
@@ -162,8 +193,17 @@ def _collect(
         "success_rate": successes / max(episodes, 1),
         "learner_agreement": agree / (steps * n) if learner is not None else 1.0,
     }
-    masks = torch.cat(mask_buf) if mask_buf else None
-    return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
+    if not sequences:
+        masks = torch.cat(mask_buf) if mask_buf else None
+        return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
+    shape = (n, steps)
+    obs = torch.cat([o.reshape(n, -1, *o.shape[1:]) for o in obs_buf], 1)
+    labels = torch.cat([x.reshape(*shape[:1], -1, *x.shape[1:]) for x in lab_buf], 1)
+    masks = torch.cat([x.reshape(n, -1, x.shape[-1]) for x in mask_buf], 1) if mask_buf else None
+    done = torch.cat(done_buf, 1)
+    starts = torch.ones(shape, dtype=torch.bool, device=done.device)
+    starts[:, 1:] = done[:, :-1]
+    return obs, labels, masks, starts, stats
 
 
 class _Gathered:
@@ -340,9 +380,7 @@ def _fit(
             optimizer.zero_grad(set_to_none=True)
             objective.backward()
             if cosine:
-                scale = 0.5 * (1.0 + math.cos(math.pi * step / total))
-                for group, lr in zip(optimizer.param_groups, base, strict=True):
-                    group["lr"] = lr * scale
+                _anneal(optimizer, base, step, total)
                 step += 1
             optimizer.step()
             loss_sum += loss.detach() * idx.numel()
@@ -354,6 +392,86 @@ def _fit(
     for group, lr in zip(optimizer.param_groups, base, strict=True):
         group["lr"] = lr
     return {"loss": float(loss_sum) / m, "accuracy": float(hits) / m}
+
+
+def _anneal(optimizer: torch.optim.Optimizer, base: list[float], step: int, total: int) -> None:
+    """Step ``step`` of a fit's ``total`` at ``lr * (1 + cos(pi * step / total)) / 2`` (half a cosine)."""
+    scale = 0.5 * (1.0 + math.cos(math.pi * step / total))
+    for group, lr in zip(optimizer.param_groups, base, strict=True):
+        group["lr"] = lr * scale
+
+
+def _fit_sequences(
+    net: RecurrentNetworks,
+    optimizer: torch.optim.Optimizer,
+    obs: torch.Tensor,
+    labels: torch.Tensor,
+    masks: torch.Tensor | None,
+    starts: torch.Tensor,
+    epochs: int,
+    minibatch: int,
+    length: int,
+    generator: torch.Generator,
+    steps_per_unit: int = 2,
+    fit_states: int | None = None,
+    cosine: bool = False,
+) -> dict[str, float]:
+    """:func:`_fit` for a recurrent network on rows of each env's steps: obs int8 (R, T, C, S, S),
+    labels (R, T), masks (R, T, 5) or None, starts (R, T) bool (the steps that begin an episode).
+
+    Truncated backpropagation through time: a minibatch is ``minibatch // length`` rows (at least one),
+    replayed from zero along their T steps in windows of ``length`` steps, one gradient step per window.
+    The cell runs over each window in TorchRL's recurrent mode from the state the previous window ended
+    in (detached: the gradient stops at the window's start), and starts from zero at every episode
+    start, so every step is decided from the state the network's own replay of its row carries to it.
+    Each epoch replays ``ceil(fit_states / T)`` rows drawn without replacement (all R when None or
+    more); returns the last epoch's mean loss and accuracy over its steps."""
+    rows, steps = labels.shape
+    m = rows if fit_states is None else min(rows, -(-fit_states // steps))
+    per = max(1, minibatch // length)
+    trunk = net.trunk()
+    windows = -(-steps // length)
+    loss_sum = torch.zeros(())
+    hits = torch.zeros((), dtype=torch.int64)
+    base = [group["lr"] for group in optimizer.param_groups]
+    total = epochs * -(-m // per) * windows
+    step = 0
+    for _ in range(epochs):
+        order = torch.randperm(rows, generator=generator, device=labels.device)[:m]
+        loss_sum.zero_()
+        hits.zero_()
+        for i in range(0, m, per):
+            idx = order[i : i + per]
+            b = idx.numel()
+            carried = {k: torch.zeros(b, 1, net.memory_size) for k in net.state_keys}
+            for t in range(0, steps, length):
+                window = slice(t, t + length)
+                first = starts[idx, window]
+                x = obs[idx, window].float().div_(steps_per_unit)
+                td = TensorDict({"observation": x, INIT_KEY: first.unsqueeze(-1)}, batch_size=first.shape)
+                keep = (~first[:, 0]).to(torch.float32).view(b, 1, 1)  # a window opening an episode: zero
+                for k, h in carried.items():
+                    state = h.new_zeros(*first.shape, *h.shape[1:])
+                    state[:, 0] = h * keep  # recurrent mode reads each row's first step (zero after a start)
+                    td.set(k, state)
+                with set_recurrent_mode(True):
+                    out = trunk(td)
+                scores = net.actor_head(out.get(MEMORY_KEY)).flatten(0, 1)
+                logits = masked_scores(scores, None if masks is None else masks[idx, window].flatten(0, 1))
+                target = labels[idx, window].flatten()
+                loss = nn.functional.cross_entropy(logits, target)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if cosine:
+                    _anneal(optimizer, base, step, total)
+                    step += 1
+                optimizer.step()
+                carried = {k: out.get(("next", k))[:, -1].detach() for k in net.state_keys}
+                loss_sum += loss.detach() * target.numel()
+                hits += (logits.detach().argmax(-1) == target).sum()
+    for group, lr in zip(optimizer.param_groups, base, strict=True):
+        group["lr"] = lr
+    return {"loss": float(loss_sum) / (m * steps), "accuracy": float(hits) / (m * steps)}
 
 
 def warm_start(
@@ -368,7 +486,9 @@ def warm_start(
     """Train ``net`` (the actor's logits network) to imitate ``expert``; returns the final round's stats.
 
     Args:
-        net: maps observations (B, 2 * N_t, S, S) to logits (B, 5); trained in place.
+        net: maps observations (B, 2 * N_t, S, S) to logits (B, 5), or a
+            :class:`~hybridnav.models.recurrent.RecurrentNetworks` (``model=gru``: its rollouts carry
+            each env's state, its fit replays each env's rows, :func:`_fit_sequences`); trained in place.
         expert: a name from :data:`EXPERTS`.
         settings: the ``imitation`` node.
         world: the env settings of the run (the same observation, masks and worlds distribution).
@@ -394,13 +514,14 @@ def warm_start(
         if settings.goal_weight == 1.0
         else GoalStates.of(world, steps_per_unit, settings.goal_weight, settings.goal_radius)
     )
+    recurrent = isinstance(net, RecurrentNetworks)  # model=gru: rows of steps, fitted as sequences
     data = _Gathered(settings.rounds)
     stats: dict[str, float] = {}
     try:
         for r in range(settings.rounds):
             tick = time.perf_counter()
             net.eval()
-            obs, lab, mask, cstats = _collect(
+            *parts, cstats = _collect(
                 env,
                 expert,
                 None if r == 0 else net,
@@ -408,39 +529,53 @@ def warm_start(
                 generator,
                 steps_per_unit,
                 choices=settings.ties == "any",
+                sequences=recurrent,
             )
-            data.append(obs, lab, mask)
-            all_obs, all_lab, all_mask = data.views()
+            data.append(*parts)
+            gathered = data.views()
             t_collect = time.perf_counter() - tick
             net.train()
-            fit = _fit(
-                net,
-                optimizer,
-                all_obs,
-                all_lab,
-                all_mask,
-                settings.epochs,
-                settings.minibatch_size,
-                generator,
-                steps_per_unit,
-                settings.fit_states,
-                near,
-                cosine=settings.lr_schedule == "cosine",
-                goal=goal,
-            )
+            if recurrent:
+                fit = _fit_sequences(
+                    net,
+                    optimizer,
+                    *gathered,
+                    settings.epochs,
+                    settings.minibatch_size,
+                    settings.sequence_length,
+                    generator,
+                    steps_per_unit,
+                    settings.fit_states,
+                    cosine=settings.lr_schedule == "cosine",
+                )
+            else:
+                fit = _fit(
+                    net,
+                    optimizer,
+                    *gathered,
+                    settings.epochs,
+                    settings.minibatch_size,
+                    generator,
+                    steps_per_unit,
+                    settings.fit_states,
+                    near,
+                    cosine=settings.lr_schedule == "cosine",
+                    goal=goal,
+                )
+            states = gathered[1].shape[0] * (gathered[1].shape[1] if recurrent else 1)
             stats = {
                 "imitation/loss": fit["loss"],
                 "imitation/accuracy": fit["accuracy"],
                 "imitation/rollout_success_rate": cstats["success_rate"],
                 "imitation/learner_agreement": cstats["learner_agreement"],
-                "imitation/states": float(all_lab.shape[0]),
+                "imitation/states": float(states),
                 "imitation/collect_seconds": t_collect,
                 "imitation/fit_seconds": time.perf_counter() - tick - t_collect,
             }
             log.info(
                 "imitation round %d/%d (%s drives): %d states, rollout success %.1f%%, accuracy %.3f, "
                 "%.0f s collect + %.0f s fit",
-                r + 1, settings.rounds, "expert" if r == 0 else "learner", all_lab.shape[0],
+                r + 1, settings.rounds, "expert" if r == 0 else "learner", states,
                 100 * cstats["success_rate"], fit["accuracy"], stats["imitation/collect_seconds"],
                 stats["imitation/fit_seconds"],
             )  # fmt: skip

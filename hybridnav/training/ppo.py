@@ -246,7 +246,8 @@ class PPO:
         """``model=gru``: the minibatches are whole env trajectories, rows of the batch (N, T) drawn
         without replacement, ``minibatch_size / T`` rows each; the loss replays each row in recurrent
         mode from its stored first state (the states the collector carried), once per minibatch; the
-        loss's actor and critic heads read its output."""
+        loss's actor and critic heads read its output. With ``train_actor=False`` the trunk runs without
+        gradient: the encoder and the cell, which the actor shares, stay as they are."""
         rows = batch.select(*LOSS_KEYS, INIT_KEY, *self.state_keys, strict=False)  # (N, T)
         n, steps = rows.shape
         per = self.minibatch_size // steps
@@ -256,8 +257,11 @@ class PPO:
                 order = torch.randperm(n, device=rows.device)
                 for i in range(n // per):
                     mb = rows[order[i * per : (i + 1) * per]]
-                    with set_recurrent_mode(True):
-                        yield self.trunk(mb)  # writes "memory" (per, T, memory)
+                    # critic only: the trunk the actor shares stays as it is (its output carries no
+                    # gradient), so only the critic's head learns
+                    with set_recurrent_mode(True), torch.set_grad_enabled(train_actor):
+                        mb = self.trunk(mb)  # writes "memory" (per, T, memory)
+                    yield mb  # outside both modes: the loss runs as the caller left them
 
         return self._optimise(minibatches(), train_actor)
 
