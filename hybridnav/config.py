@@ -333,6 +333,7 @@ class RecurrentSettings:
     memory: int = 128  #: the cell's hidden state size
     channels: list[int] = field(default_factory=lambda: [16, 32])  #: ``encoder=cnn``: channels per conv
     strides: list[int] = field(default_factory=lambda: [2, 1])  #: ``encoder=cnn``: stride per conv
+    skip: bool = False  #: the heads read the encoder's output beside the cell's (a path around the cell)
 
 
 #: ``model`` group: the settings (and schema) of each option.
@@ -372,6 +373,7 @@ WANDB_MODES = ("online", "offline", "disabled")
 
 
 IMITATION_TIES = ("first", "any")  #: choices of ``imitation.ties``
+IMITATION_SEQUENCE_ORDERS = ("shuffled", "rows")  #: choices of ``imitation.sequence_order``
 IMITATION_LR_SCHEDULES = ("constant", "cosine")  #: choices of ``imitation.lr_schedule``
 
 
@@ -406,6 +408,10 @@ class ImitationSettings:
     #: ``model=gru``: steps of each truncated-backprop window the fit replays the cell over (the state
     #: carried from window to window along each env's row, its gradient cut at the window's start)
     sequence_length: int = 32
+    #: ``model=gru``: how the fit's minibatches draw the windows: ``shuffled`` windows of any rows and times,
+    #: each from the state its row's replay at the epoch's start carries to it; ``rows`` whole rows, window
+    #: after window, each from the state the previous window ended in
+    sequence_order: str = "shuffled"
 
 
 # ---------------------------------------------------------------------------------------- eval groups

@@ -210,3 +210,24 @@ def test_gru_takes_an_imitation_warm_start():
     field = ["guidance.replan=true", "guidance.field=true"]
     s = run_settings(compose_cfg("model=gru", "train.imitation=field_replan", *field))
     assert s.train.imitation == "field_replan" and s.imitation.sequence_length == 32
+
+
+def test_skip_heads_read_the_embedding_beside_the_cell_and_old_configs_build_without_it():
+    from tensordict import TensorDict
+
+    from hybridnav.models import build_network
+    from hybridnav.models.recurrent import CELL_KEY, EMBEDDING_KEY, MEMORY_KEY
+
+    torch.manual_seed(0)
+    net = build_network({"name": "gru", "cell": "gru", "encoder": "mlp", "hidden": 8, "memory": 4,
+                         "channels": [16, 32], "strides": [2, 1], "skip": True}, (6, 15, 15), 5)  # fmt: skip
+    assert net.actor_head.in_features == 12 and net.critic_head.in_features == 12
+    td = TensorDict(
+        {"observation": torch.rand(3, 6, 15, 15), "is_init": torch.ones(3, 1, dtype=torch.bool)}, [3]
+    )
+    out = net.trunk()(td)
+    assert torch.equal(out[MEMORY_KEY], torch.cat([out[CELL_KEY], out[EMBEDDING_KEY]], -1))
+    # a stored gru config from before the key existed builds the plain network
+    old = build_network({"name": "gru", "cell": "gru", "encoder": "mlp", "hidden": 8, "memory": 4,
+                         "channels": [16, 32], "strides": [2, 1]}, (6, 15, 15), 5)  # fmt: skip
+    assert not old.skip and old.actor_head.in_features == 4

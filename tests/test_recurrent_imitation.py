@@ -73,8 +73,9 @@ def _step_by_step_logits(net: RecurrentNetworks, obs: torch.Tensor, starts: torc
     return torch.stack(out, 1)
 
 
+@pytest.mark.parametrize("order", ["shuffled", "rows"])
 @pytest.mark.parametrize("cell", ["gru", "lstm"])
-def test_sequence_fit_replays_each_row_as_the_cell_runs_it_step_by_step(cell):
+def test_sequence_fit_replays_each_row_as_the_cell_runs_it_step_by_step(cell, order):
     net = _gru(cell)
     gen = torch.Generator().manual_seed(1)
     rows, steps = 6, 13  # windows of 4 leave a ragged last one; starts fall inside and on window edges
@@ -93,7 +94,17 @@ def test_sequence_fit_replays_each_row_as_the_cell_runs_it_step_by_step(cell):
     for length in (1, 4, steps):
         frozen = torch.optim.SGD(net.parameters(), lr=0.0)  # the replay alone: nothing moves
         fit = imitation._fit_sequences(
-            net, frozen, obs, labels, masks, starts, 1, 8, length, torch.Generator().manual_seed(0)
+            net,
+            frozen,
+            obs,
+            labels,
+            masks,
+            starts,
+            1,
+            8,
+            length,
+            torch.Generator().manual_seed(0),
+            order=order,
         )
         assert fit["loss"] == pytest.approx(float(expected), abs=1e-5), f"windows of {length}"
         assert fit["accuracy"] == pytest.approx(hits)
@@ -105,7 +116,8 @@ def test_sequence_fit_replays_each_row_as_the_cell_runs_it_step_by_step(cell):
     assert abs(float(cold_loss) - float(expected)) > 1e-4
 
 
-def test_sequence_fit_draws_the_rows_fit_states_asks_for():
+@pytest.mark.parametrize("order", ["shuffled", "rows"])
+def test_sequence_fit_draws_the_rows_fit_states_asks_for(order):
     net = _gru()
     rows, steps = 10, 8
     obs = torch.zeros(rows, steps, 6, 15, 15, dtype=torch.int8)
@@ -116,9 +128,13 @@ def test_sequence_fit_draws_the_rows_fit_states_asks_for():
     original = net.actor_head.forward
     net.actor_head.forward = lambda x: seen.append(x.shape[:2]) or original(x)
     opt = torch.optim.SGD(net.parameters(), lr=0.0)
-    imitation._fit_sequences(net, opt, obs, labels, None, starts, 2, 12, 4, torch.Generator(), fit_states=25)
-    # 25 states of 8-step rows: 4 rows an epoch, 3 rows (12 states / windows of 4) per minibatch
-    assert seen == [(3, 4), (3, 4), (1, 4), (1, 4)] * 2
+    gen = torch.Generator()
+    imitation._fit_sequences(net, opt, obs, labels, None, starts, 2, 12, 4, gen, fit_states=25, order=order)
+    # 25 states of 8-step rows: 4 rows an epoch (8 windows of 4 steps), 3 windows per minibatch
+    if order == "rows":  # 3 rows at a time, their two windows one after the other
+        assert seen == [(3, 4), (3, 4), (1, 4), (1, 4)] * 2
+    else:  # any 3 of the 8 windows at a time
+        assert seen == [(3, 4), (3, 4), (2, 4)] * 2
 
 
 def test_gru_warm_start_clones_the_replanner():

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import fields
+from dataclasses import MISSING, fields
 from typing import Any
 
 import torch
@@ -51,6 +51,10 @@ def build_network(model: Any, obs_shape: Sequence[int], out_features: int) -> nn
     if name not in MODELS:
         raise ValueError(f"config key 'model.name' must be one of {sorted(MODELS)}, got {name!r}")
     kwargs = {f.name: get(f.name) for f in fields(MODEL_SCHEMAS[name]) if f.name != "name"}
+    if isinstance(model, dict):  # a stored config from before a key with a plain default existed
+        for f in fields(MODEL_SCHEMAS[name]):
+            if f.name in kwargs and f.name not in model and f.default is not MISSING:
+                kwargs[f.name] = f.default
     missing = [key for key, value in kwargs.items() if value is None]
     if missing:
         raise ValueError(f"config key 'model.{missing[0]}' is needed for model.name={name!r}")

@@ -10,7 +10,8 @@ keep what it saw before (the corridor it came from, an obstacle that left the wi
   GRU, ``"recurrent_state_h"`` and ``"recurrent_state_c"`` for an LSTM) and ``"is_init"`` (*B, 1) bool
   (True on an episode's first step), writing ``"memory"`` (*B, memory) and the state after the step
   under ``("next", <state key>)``;
-* ``actor_head`` (memory -> 5 logits) and ``critic_head`` (memory -> 1 value), sharing encoder and core.
+* ``actor_head`` (memory -> 5 logits) and ``critic_head`` (memory -> 1 value), sharing encoder and core;
+  with ``skip`` both read the cell's output and the embedding side by side (memory + hidden).
 
 Outside TorchRL's recurrent mode (collection, evaluation) every call is one step of a batch of envs: the
 state given is zeroed where ``"is_init"`` is True. Inside ``set_recurrent_mode(True)`` (the PPO loss) the
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.envs import Compose, InitTracker, Transform
@@ -35,6 +37,7 @@ from hybridnav.models.mlp import MLP
 OBS_KEY = "observation"
 EMBEDDING_KEY = "embedding"
 MEMORY_KEY = "memory"
+CELL_KEY = "cell_output"  #: the cell's output where ``skip`` joins it to the embedding under MEMORY_KEY
 INIT_KEY = "is_init"
 #: ``model.cell`` -> the keys of its recurrent state (each (*B, 1, memory) float)
 STATE_KEYS: dict[str, tuple[str, ...]] = {
@@ -42,6 +45,11 @@ STATE_KEYS: dict[str, tuple[str, ...]] = {
     "lstm": ("recurrent_state_h", "recurrent_state_c"),
 }
 ENCODERS = ("mlp", "cnn")
+
+
+class _Concat(nn.Module):
+    def forward(self, *parts):
+        return torch.cat(parts, -1)
 
 
 class RecurrentNetworks(nn.Module):
@@ -55,6 +63,8 @@ class RecurrentNetworks(nn.Module):
         hidden: the encoder's hidden width and output width.
         memory: the cell's hidden state size.
         channels, strides: the CNN encoder's convolutions (``encoder=cnn``).
+        skip: the heads read the embedding beside the cell's output (a feed-forward path around the
+            cell: the policy starts as good as the encoder alone and the cell adds what it remembers).
 
     The TensorDict modules built on these networks (:meth:`trunk`, :meth:`logits_module`,
     :meth:`value_module`) share their parameters; the module's ``state_dict`` holds all of them.
@@ -70,6 +80,7 @@ class RecurrentNetworks(nn.Module):
         memory: int = 128,
         channels: Sequence[int] = (16, 32),
         strides: Sequence[int] = (2, 1),
+        skip: bool = False,
     ):
         super().__init__()
         if cell not in STATE_KEYS:
@@ -86,19 +97,25 @@ class RecurrentNetworks(nn.Module):
         )
         self.encoder = nn.Sequential(net, nn.ReLU())  # (*B, C, S, S) -> (*B, hidden)
         core = GRUModule if cell == "gru" else LSTMModule
+        self.skip = bool(skip)
         self.core = core(
             input_size=hidden,
             hidden_size=memory,
             in_keys=[EMBEDDING_KEY, *self.state_keys, INIT_KEY],
-            out_keys=[MEMORY_KEY, *[("next", k) for k in self.state_keys]],
+            out_keys=[CELL_KEY if self.skip else MEMORY_KEY, *[("next", k) for k in self.state_keys]],
         )
-        self.actor_head = nn.Linear(memory, out_features)
-        self.critic_head = nn.Linear(memory, 1)
+        features = memory + hidden if self.skip else memory
+        self.actor_head = nn.Linear(features, out_features)
+        self.critic_head = nn.Linear(features, 1)
 
     def trunk(self) -> TensorDictSequential:
-        """``"observation"``, the state and ``"is_init"`` -> ``"memory"`` and ``("next", <state key>)``."""
+        """``"observation"``, the state and ``"is_init"`` -> ``"memory"`` (with ``skip``: the cell's output
+        and the embedding, concatenated) and ``("next", <state key>)``."""
         encode = TensorDictModule(self.encoder, in_keys=[OBS_KEY], out_keys=[EMBEDDING_KEY])
-        return TensorDictSequential(encode, self.core)
+        if not self.skip:
+            return TensorDictSequential(encode, self.core)
+        join = TensorDictModule(_Concat(), in_keys=[CELL_KEY, EMBEDDING_KEY], out_keys=[MEMORY_KEY])
+        return TensorDictSequential(encode, self.core, join)
 
     def logits_module(self) -> TensorDictSequential:
         """The trunk, then the actor head: writes ``"logits"`` (*B, 5)."""

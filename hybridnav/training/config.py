@@ -21,6 +21,7 @@ from typing import Any
 from hybridnav.config import (
     ALGORITHMS,
     IMITATION_LR_SCHEDULES,
+    IMITATION_SEQUENCE_ORDERS,
     IMITATION_TIES,
     LOGGERS,
     MODEL_SCHEMAS,
@@ -292,6 +293,7 @@ def _check_imitation(
             im.goal_radius,
         )
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
+    check_choice("imitation.sequence_order", im.sequence_order, IMITATION_SEQUENCE_ORDERS)
     check_choice("imitation.lr_schedule", im.lr_schedule, IMITATION_LR_SCHEDULES)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)

@@ -401,6 +401,27 @@ def _anneal(optimizer: torch.optim.Optimizer, base: list[float], step: int, tota
         group["lr"] = lr * scale
 
 
+def _window(
+    net: RecurrentNetworks,
+    trunk: TensorDictModuleBase,
+    x: torch.Tensor,
+    first: torch.Tensor,
+    carried: dict[str, torch.Tensor],
+) -> TensorDictBase:
+    """The trunk over windows (B, L) of observations ``x`` in TorchRL's recurrent mode, from the
+    ``carried`` states (B, 1, memory) (zero where a window opens an episode, ``first[:, 0]``) and from
+    zero at every later episode start in ``first`` (B, L) bool."""
+    b = first.shape[0]
+    td = TensorDict({"observation": x, INIT_KEY: first.unsqueeze(-1)}, batch_size=first.shape)
+    keep = (~first[:, 0]).to(torch.float32).view(b, 1, 1)
+    for k, h in carried.items():
+        state = h.new_zeros(*first.shape, *h.shape[1:])
+        state[:, 0] = h * keep  # recurrent mode reads each row's first step (zero after a start)
+        td.set(k, state)
+    with set_recurrent_mode(True):
+        return trunk(td)
+
+
 def _fit_sequences(
     net: RecurrentNetworks,
     optimizer: torch.optim.Optimizer,
@@ -415,17 +436,24 @@ def _fit_sequences(
     steps_per_unit: int = 2,
     fit_states: int | None = None,
     cosine: bool = False,
+    order: str = "shuffled",
 ) -> dict[str, float]:
     """:func:`_fit` for a recurrent network on rows of each env's steps: obs int8 (R, T, C, S, S),
     labels (R, T), masks (R, T, 5) or None, starts (R, T) bool (the steps that begin an episode).
 
-    Truncated backpropagation through time: a minibatch is ``minibatch // length`` rows (at least one),
-    replayed from zero along their T steps in windows of ``length`` steps, one gradient step per window.
-    The cell runs over each window in TorchRL's recurrent mode from the state the previous window ended
-    in (detached: the gradient stops at the window's start), and starts from zero at every episode
-    start, so every step is decided from the state the network's own replay of its row carries to it.
-    Each epoch replays ``ceil(fit_states / T)`` rows drawn without replacement (all R when None or
-    more); returns the last epoch's mean loss and accuracy over its steps."""
+    Truncated backpropagation through time over windows of ``length`` steps, ``minibatch // length``
+    windows (at least one) per gradient step. The cell runs over each window in TorchRL's recurrent mode
+    from the state its row's replay carries to the window's start (detached: the gradient stops there)
+    and from zero at every episode start. Each epoch replays ``ceil(fit_states / T)`` rows drawn without
+    replacement (all R when None or more). ``order`` says how windows form minibatches:
+
+    * ``rows``: a minibatch is rows, replayed from zero along their steps, window after window, each
+      starting from the state the previous one ended in (under the weights of that moment);
+    * ``shuffled``: the epoch first replays its rows without gradient to store the state at every
+      window's start, then draws the windows of all its rows in a random order, each from its stored
+      state (the weights of the epoch's start), so a minibatch mixes windows of many rows and times.
+
+    Returns the last epoch's mean loss and accuracy over its steps."""
     rows, steps = labels.shape
     m = rows if fit_states is None else min(rows, -(-fit_states // steps))
     per = max(1, minibatch // length)
@@ -434,41 +462,73 @@ def _fit_sequences(
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
     base = [group["lr"] for group in optimizer.param_groups]
-    total = epochs * -(-m // per) * windows
+    total = epochs * (-(-m // per) * windows if order == "rows" else -(-m * windows // per))
     step = 0
+    offsets = torch.arange(length)
+
+    def gradient_step(out: TensorDictBase, target: torch.Tensor, mask: torch.Tensor | None) -> None:
+        nonlocal step, loss_sum, hits
+        scores = net.actor_head(out.get(MEMORY_KEY)).flatten(0, 1)
+        logits = masked_scores(scores, None if mask is None else mask.flatten(0, 1))
+        target = target.flatten()
+        loss = nn.functional.cross_entropy(logits, target, ignore_index=-100)  # -100: past a row's end
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cosine:
+            _anneal(optimizer, base, step, total)
+            step += 1
+        optimizer.step()
+        valid = target >= 0
+        loss_sum += loss.detach() * valid.sum()
+        hits += ((logits.detach().argmax(-1) == target) & valid).sum()
+
     for _ in range(epochs):
-        order = torch.randperm(rows, generator=generator, device=labels.device)[:m]
+        drawn = torch.randperm(rows, generator=generator, device=labels.device)[:m]
         loss_sum.zero_()
         hits.zero_()
-        for i in range(0, m, per):
-            idx = order[i : i + per]
-            b = idx.numel()
-            carried = {k: torch.zeros(b, 1, net.memory_size) for k in net.state_keys}
-            for t in range(0, steps, length):
-                window = slice(t, t + length)
-                first = starts[idx, window]
-                x = obs[idx, window].float().div_(steps_per_unit)
-                td = TensorDict({"observation": x, INIT_KEY: first.unsqueeze(-1)}, batch_size=first.shape)
-                keep = (~first[:, 0]).to(torch.float32).view(b, 1, 1)  # a window opening an episode: zero
-                for k, h in carried.items():
-                    state = h.new_zeros(*first.shape, *h.shape[1:])
-                    state[:, 0] = h * keep  # recurrent mode reads each row's first step (zero after a start)
-                    td.set(k, state)
-                with set_recurrent_mode(True):
-                    out = trunk(td)
-                scores = net.actor_head(out.get(MEMORY_KEY)).flatten(0, 1)
-                logits = masked_scores(scores, None if masks is None else masks[idx, window].flatten(0, 1))
-                target = labels[idx, window].flatten()
-                loss = nn.functional.cross_entropy(logits, target)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if cosine:
-                    _anneal(optimizer, base, step, total)
-                    step += 1
-                optimizer.step()
-                carried = {k: out.get(("next", k))[:, -1].detach() for k in net.state_keys}
-                loss_sum += loss.detach() * target.numel()
-                hits += (logits.detach().argmax(-1) == target).sum()
+        if order == "rows":
+            for i in range(0, m, per):
+                idx = drawn[i : i + per]
+                carried = {k: torch.zeros(idx.numel(), 1, net.memory_size) for k in net.state_keys}
+                for t in range(0, steps, length):
+                    window = slice(t, t + length)
+                    x = obs[idx, window].float().div_(steps_per_unit)
+                    out = _window(net, trunk, x, starts[idx, window], carried)
+                    gradient_step(out, labels[idx, window], None if masks is None else masks[idx, window])
+                    carried = {k: out.get(("next", k))[:, -1].detach() for k in net.state_keys}
+            continue
+        # shuffled: the state at every window's start under the epoch's weights, then windows in any order
+        stored = {k: torch.zeros(m, windows, 1, net.memory_size) for k in net.state_keys}
+        with torch.no_grad():
+            for i in range(0, m, per):
+                idx = drawn[i : i + per]
+                carried = {k: torch.zeros(idx.numel(), 1, net.memory_size) for k in net.state_keys}
+                for w, t in enumerate(range(0, steps, length)):
+                    for k in net.state_keys:
+                        stored[k][i : i + per, w] = carried[k]
+                    window = slice(t, t + length)
+                    out = _window(
+                        net,
+                        trunk,
+                        obs[idx, window].float().div_(steps_per_unit),
+                        starts[idx, window],
+                        carried,
+                    )
+                    carried = {k: out.get(("next", k))[:, -1] for k in net.state_keys}
+        pairs = torch.randperm(m * windows, generator=generator, device=labels.device)
+        for i in range(0, pairs.numel(), per):
+            pick = pairs[i : i + per]
+            local, w = pick // windows, pick % windows
+            t = (w * length).unsqueeze(1) + offsets  # (B, L) steps, past the row's end in its last window
+            valid = t < steps
+            t = t.clamp(max=steps - 1)
+            r = drawn[local].unsqueeze(1)
+            x = obs[r, t].float().div_(steps_per_unit)
+            first = starts[r, t] | ~valid  # padding after the row's end: its own episodes, never read back
+            carried = {k: stored[k][local, w] for k in net.state_keys}
+            out = _window(net, trunk, x, first, carried)
+            target = labels[r, t].masked_fill(~valid, -100)
+            gradient_step(out, target, None if masks is None else masks[r, t] | ~valid.unsqueeze(-1))
     for group, lr in zip(optimizer.param_groups, base, strict=True):
         group["lr"] = lr
     return {"loss": float(loss_sum) / (m * steps), "accuracy": float(hits) / (m * steps)}
@@ -547,6 +607,7 @@ def warm_start(
                     steps_per_unit,
                     settings.fit_states,
                     cosine=settings.lr_schedule == "cosine",
+                    order=settings.sequence_order,
                 )
             else:
                 fit = _fit(
