@@ -1,0 +1,7 @@
+- +experiment=hybrid
+- model=gru
+- model.hidden=384
+- model.memory=128
+- imitation.sequence_length=1
+- seed=1
+- train.num_threads=1
