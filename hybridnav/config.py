@@ -406,8 +406,9 @@ class ImitationSettings:
     #: ``any`` every action it rates best (the loss is minus the log of their total probability)
     ties: str = "first"
     #: ``model=gru``: steps of each truncated-backprop window the fit replays the cell over (the state
-    #: carried from window to window along each env's row, its gradient cut at the window's start)
-    sequence_length: int = 32
+    #: carried from window to window along each env's row, its gradient cut at the window's start); 1,
+    #: each step's loss from the state its row's replay brings to it, fitted best on a small imitation
+    sequence_length: int = 1
     #: ``model=gru``: how the fit's minibatches draw the windows: ``shuffled`` windows of any rows and times,
     #: each from the state its row's replay at the epoch's start carries to it; ``rows`` whole rows, window
     #: after window, each from the state the previous window ended in

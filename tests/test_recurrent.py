@@ -209,7 +209,7 @@ def test_gru_config_errors_name_the_key(overrides, key):
 def test_gru_takes_an_imitation_warm_start():
     field = ["guidance.replan=true", "guidance.field=true"]
     s = run_settings(compose_cfg("model=gru", "train.imitation=field_replan", *field))
-    assert s.train.imitation == "field_replan" and s.imitation.sequence_length == 32
+    assert s.train.imitation == "field_replan" and s.imitation.sequence_length == 1
 
 
 def test_skip_heads_read_the_embedding_beside_the_cell_and_old_configs_build_without_it():
