@@ -269,6 +269,9 @@ def test_cosine_schedule_anneals_each_fit_from_the_base_rate_to_zero_and_restore
         (["imitation.goal_weight=2", "imitation.goal_radius=7"], "imitation.goal_radius"),
         (["imitation.lr_schedule=linear"], "imitation.lr_schedule"),
         (["imitation.sequence_length=0"], "imitation.sequence_length"),
+        # the sequence keys shape a recurrent student's fit only
+        (["imitation.sequence_length=8"], "imitation.sequence_length"),
+        (["imitation.sequence_order=rows"], "imitation.sequence_order"),
         (["+imitation.bogus=1"], "imitation.bogus"),
     ],
 )

@@ -403,7 +403,15 @@ def run_settings(cfg: Any) -> RunSettings:
     _check_model(model)
     logger = _logger(config_node(cfg, "logger"))
     imitation = typed(ImitationSettings, "imitation", config_node(cfg, "imitation"))
+    _check_imitation(imitation, train, algo, world)
     if isinstance(model, RecurrentSettings):
         _check_recurrent(model, train, algo, imitation)
-    _check_imitation(imitation, train, algo, world)
+    else:  # the sequence keys shape only a recurrent student's fit: set elsewhere, they would do nothing
+        plain = ImitationSettings()
+        for key in ("sequence_length", "sequence_order"):
+            if getattr(imitation, key) != getattr(plain, key):
+                raise ValueError(
+                    f"config key 'imitation.{key}' ({getattr(imitation, key)!r}) is read only with "
+                    f"model.name='gru' (a recurrent student's sequence fit), but model.name is {model.name!r}"
+                )
     return RunSettings(world=world, train=train, algo=algo, model=model, logger=logger, imitation=imitation)
