@@ -439,6 +439,9 @@ class EvalSettings:
     #: plans around them as walls for ``escape_steps`` steps; null = off (the policy alone)
     escape_after: int | None = None
     escape_steps: int = 6  #: steps of each escape, >= 1
+    #: the cycle escape: the same escape also starts once the robot has stood on at most three cells
+    #: over the last ``escape_cycle`` steps with no moving obstacle within two cells; null = off
+    escape_cycle: int | None = None
 
 
 @dataclass(frozen=True)

@@ -6,13 +6,14 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hybridnav.config import world_settings
-from hybridnav.env.grid_env import IDLE, RIGHT, GridNavEnv
+from hybridnav.env.grid_env import IDLE, LEFT, RIGHT, GridNavEnv
 from hybridnav.evaluation import (
     AStarFollower,
     AStarReplan,
     FieldReplanPolicy,
     FovReplanPolicy,
     LearnedPolicy,
+    Policy,
     RandomPolicy,
     evaluate,
     run_episodes,
@@ -244,13 +245,79 @@ def test_escape_plans_past_frozen_obstacles_but_not_past_moving_ones():
     assert int(escape_actions(static, moving, none, none, goal_dist)[0]) == IDLE
 
 
+class Cycling(Policy):
+    """Right, left, right, ...: a robot that never leaves its two cells (or, ``still``, its one)."""
+
+    name = "cycling"
+
+    def __init__(self, still: bool = False) -> None:
+        self.still, self.calls = still, 0
+
+    def act(self, env, td, active):
+        self.calls += 1
+        action = IDLE if self.still else (RIGHT if self.calls % 2 else LEFT)
+        return torch.full((env.num_envs,), action, dtype=torch.int64)
+
+
+OPEN = """
+    ..........
+    .S......G.
+    ..........
+"""
+
+BESIDE = """
+    ..........
+    .S.A....G.
+    ...B......
+"""  # the obstacle walks A -> B -> A ... within two cells of both of the robot's cells
+
+
+@pytest.mark.parametrize("still", [False, True], ids=["two cells", "standing"])
+def test_cycle_escape_gets_a_cycling_robot_to_the_goal(still):
+    alone = run_episodes(scenario_env(OPEN, []), Cycling(still), 1).records[0]
+    assert alone.timeout
+    frozen_only = FrozenEscape(Cycling(still), after=5, steps=6)
+    assert run_episodes(scenario_env(OPEN, []), frozen_only, 1).records[0].timeout  # nothing frozen near
+    policy = FrozenEscape(Cycling(still), after=None, steps=6, cycle=10)
+    record = run_episodes(scenario_env(OPEN, []), policy, 1).records[0]
+    assert record.success and not record.collision
+    assert record.escape_steps >= 6 and record.steps < alone.steps
+
+
+def test_cycle_escape_leaves_a_robot_alone_beside_a_moving_obstacle():
+    policy = FrozenEscape(Cycling(), after=None, steps=6, cycle=5)
+    record = run_episodes(scenario_env(BESIDE, [("A", "B")]), policy, 1).records[0]
+    assert record.timeout and not record.collision and record.escape_steps == 0
+
+
+def test_cycle_escape_counts_cells_not_steps():
+    # Four cells in turn (right, right, left, left, ...) are not a cycle of at most three.
+    class Wide(Cycling):
+        def act(self, env, td, active):
+            self.calls += 1
+            action = RIGHT if (self.calls - 1) % 6 < 3 else LEFT
+            return torch.full((env.num_envs,), action, dtype=torch.int64)
+
+    policy = FrozenEscape(Wide(), after=None, steps=6, cycle=10)
+    record = run_episodes(scenario_env(OPEN, []), policy, 1).records[0]
+    assert record.timeout and record.escape_steps == 0
+
+
+def test_cycle_escape_settings_are_checked():
+    with pytest.raises(ValueError, match="cycle must be >= 2, got 1"):
+        FrozenEscape(Cycling(), after=None, steps=6, cycle=1)
+    with pytest.raises(ValueError, match="set after, cycle or both"):
+        FrozenEscape(Cycling(), after=None, steps=6)
+
+
 @pytest.mark.parametrize(
     "overrides, match",
     [
         (("eval.escape_after=0",), r"'eval\.escape_after' must be >= 1, got 0"),
         (("eval.escape_after=5", "eval.escape_steps=0"), r"'eval\.escape_steps' must be >= 1, got 0"),
+        (("eval.escape_cycle=1",), r"'eval\.escape_cycle' must be >= 2, got 1"),
     ],
-    ids=["after", "steps"],
+    ids=["after", "steps", "cycle"],
 )
 def test_bad_escape_settings_are_refused_before_work(tmp_path, overrides, match):
     out = tmp_path / "out"
@@ -270,3 +337,5 @@ def test_eval_records_the_escape_and_reports_label_it(tmp_path):
     assert result["escape_episodes_collided"] == sum(r.escape_steps > 0 and r.collision for r in rows)
     assert "escape_episodes" not in plain
     assert all(r.escape_steps == 0 for r in read_episodes_csv(tmp_path / "plain" / "episodes.csv"))
+    cycle = evaluate(compose_eval(*overrides, "eval.escape_cycle=4"), tmp_path / "cycle", echo=False)
+    assert label_of(cycle) == "fov_replan (cycle 4)" and "escape_episodes" in cycle

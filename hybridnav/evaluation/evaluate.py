@@ -84,10 +84,11 @@ def load_learned_policy(
 
 
 def with_escape(policy: Policy, ev: EvalSettings) -> Policy:
-    """``policy`` wrapped in the frozen-obstacle escape when ``eval.escape_after`` is set."""
-    if ev.escape_after is None:
+    """``policy`` wrapped in the frozen-obstacle escape when ``eval.escape_after`` or ``eval.escape_cycle``
+    is set."""
+    if ev.escape_after is None and ev.escape_cycle is None:
         return policy
-    return FrozenEscape(policy, ev.escape_after, ev.escape_steps)
+    return FrozenEscape(policy, ev.escape_after, ev.escape_steps, ev.escape_cycle)
 
 
 def build_policy(name: str, seed: int, device: str) -> Policy:
@@ -171,7 +172,7 @@ def _evaluate(
     settings = _episode_settings(resolved, ev, checkpoint, ckpt)
     records, traces, seconds = _run_pools(settings, policy, ev, pol.name)
     metrics = summarize(records, seconds)
-    if ev.escape_after is not None:  # the episodes the escape drove in, and those of them that collided
+    if ev.escape_after is not None or ev.escape_cycle is not None:  # the episodes it drove in, collided
         escaped = [r for r in records if r.escape_steps > 0]
         metrics["escape_episodes"] = len(escaped)
         metrics["escape_episodes_collided"] = sum(r.collision for r in escaped)

@@ -62,6 +62,7 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
     check_at_least("eval.cell_px", ev.cell_px, 1, allow_none=True)
     check_at_least("eval.escape_after", ev.escape_after, 1, allow_none=True)
     check_at_least("eval.escape_steps", ev.escape_steps, 1)
+    check_at_least("eval.escape_cycle", ev.escape_cycle, 2, allow_none=True)
     check_device("eval.device", ev.device)
     check_choice("policy.name", pol.name, POLICIES)
     check_choice("eval.actions", ev.actions, ACTIONS)

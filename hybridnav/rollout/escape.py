@@ -1,4 +1,4 @@
-"""The frozen-obstacle escape: a wrapper that gets any policy out of waits that never end.
+"""The frozen-obstacle escape: a wrapper that gets any policy out of waits and cycles that never end.
 
 Two moving obstacles can block each other for good (each wants the cell the other stands on, and a
 blocked obstacle at the end of its route turns straight back), and a robot held up beside a standing
@@ -11,6 +11,11 @@ with the frozen obstacles in view as walls, so the robot may pass next to them, 
 escape has stood on as walls too (an obstacle the robot held up may follow into them). Otherwise the
 wrapped policy decides. What it reads is what the robot sees: the obstacles in its field of view over
 time and the static goal distance the guidance gives.
+
+A memoryless policy can also cycle where nothing holds it up: a greedy policy that sends the robot from
+cell A to cell B and from B back to A does so until the episode times out. With ``cycle`` set, the same
+escape also starts once the robot has stood on at most :data:`CYCLE_CELLS` cells over the last ``cycle``
+steps with no moving obstacle within two cells (standing still there counts too).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from hybridnav.experts import escape_actions
 from hybridnav.rollout.policies import Policy
 
 NEAR = 2  #: an obstacle within this many rows and columns of the robot holds it up
+CYCLE_CELLS = 3  #: a robot on at most this many cells over ``cycle`` steps, nothing near it, is cycling
 
 
 def window_mask(
@@ -45,14 +51,21 @@ class FrozenEscape(Policy):
 
     Args:
         inner: the policy that decides outside escapes.
-        after: steps the robot and the obstacles near it must have stood still, >= 1.
+        after: steps the robot and the obstacles near it must have stood still, >= 1; None: no escape
+            from frozen obstacles.
         steps: steps of each escape, >= 1.
+        cycle: steps over which a robot on at most :data:`CYCLE_CELLS` cells with no moving obstacle
+            within two cells starts an escape too, >= 2 (``eval.escape_cycle``); None: no cycle escape.
     """
 
-    def __init__(self, inner: Policy, after: int, steps: int) -> None:
-        if after < 1 or steps < 1:
+    def __init__(self, inner: Policy, after: int | None, steps: int, cycle: int | None = None) -> None:
+        if (after is not None and after < 1) or steps < 1:
             raise ValueError(f"FrozenEscape: after and steps must be >= 1, got {after} and {steps}")
-        self.inner, self.after, self.steps = inner, after, steps
+        if cycle is not None and cycle < 2:
+            raise ValueError(f"FrozenEscape: cycle must be >= 2, got {cycle}")
+        if after is None and cycle is None:
+            raise ValueError("FrozenEscape: set after, cycle or both")
+        self.inner, self.after, self.steps, self.cycle = inner, after, steps, cycle
         self.name = inner.name
         self.batched = inner.batched
         self.escape_steps = 0  #: escape steps taken over all envs and episodes (``taken``: per episode)
@@ -68,6 +81,10 @@ class FrozenEscape(Policy):
         self.left = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps still to take
         self.stood = torch.full((n, self.steps), -1, dtype=torch.int64, device=dev)  # cells of the escape
         self.taken = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps in each env's episode
+        # the robot's cells over the last ``cycle`` steps, newest first; the negative fill counts as
+        # ``cycle`` distinct cells, so no cycle is seen before the window holds ``cycle`` real steps
+        self._blank = -1 - torch.arange(self.cycle or 1, device=dev).expand(n, -1)
+        self.history = self._blank.clone()
 
     def reset(self, env: GridNavEnv, env_ids: torch.Tensor) -> None:
         self.inner.reset(env, env_ids)
@@ -79,6 +96,7 @@ class FrozenEscape(Policy):
         self.left[env_ids] = 0
         self.stood[env_ids] = -1
         self.taken[env_ids] = 0
+        self.history[env_ids] = self._blank[env_ids]
 
     def episode_escape_steps(self) -> torch.Tensor | None:
         return self.taken if self._n > 0 else None
@@ -96,15 +114,22 @@ class FrozenEscape(Policy):
         dr = obstacles // env.width - pos[:, :1]
         dc = obstacles % env.width - pos[:, 1:]
         near = on_map & (dr.abs() <= NEAR) & (dc.abs() <= NEAR)
-        frozen = on_map & (self.obstacles_still >= self.after)
-        start = (
-            active
-            & (self.left == 0)
-            & (self.robot_still >= self.after)
-            & near.any(1)
-            & (frozen | ~near).all(1)
-        )
+        if self.after is not None:
+            frozen = on_map & (self.obstacles_still >= self.after)
+        else:  # a cycle escape alone keeps off every moving obstacle
+            frozen = torch.zeros_like(on_map)
+        start = torch.zeros_like(active)
+        if self.after is not None:
+            start |= (self.robot_still >= self.after) & near.any(1) & (frozen | ~near).all(1)
+        if self.cycle is not None:
+            self.history = torch.cat([cell.unsqueeze(1), self.history[:, :-1]], 1)
+            ordered = self.history.sort(1).values
+            cells = 1 + (ordered[:, 1:] != ordered[:, :-1]).sum(1)
+            start |= (cells <= CYCLE_CELLS) & ~near.any(1)
+        start &= active & (self.left == 0)
         self.left = torch.where(start, self.steps, self.left)
+        if self.cycle is not None:  # the cells of the escape do not count towards the next cycle
+            self.history = torch.where(start.unsqueeze(1), self._blank, self.history)
         self.stood = torch.where(start.unsqueeze(1), torch.full_like(self.stood, -1), self.stood)
         escaping = active & (self.left > 0)
         if not bool(escaping.any()):
