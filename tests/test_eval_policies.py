@@ -6,7 +6,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hybridnav.config import world_settings
-from hybridnav.env.grid_env import IDLE, LEFT, RIGHT, GridNavEnv
+from hybridnav.env.grid_env import IDLE, LEFT, RIGHT, UP, GridNavEnv
 from hybridnav.evaluation import (
     AStarFollower,
     AStarReplan,
@@ -303,6 +303,30 @@ def test_cycle_escape_counts_cells_not_steps():
     assert record.timeout and record.escape_steps == 0
 
 
+class IntoTheEdge(Policy):
+    """Up, up, ...: the robot on the map's second row hits the edge on its second step; ``driving`` names
+    the steps (1, 2) whose action an escape is said to have taken."""
+
+    name = "edge"
+
+    def __init__(self, driving: tuple[int, ...]) -> None:
+        self.driving, self.calls = driving, 0
+
+    def act(self, env, td, active):
+        self.calls += 1
+        return torch.full((env.num_envs,), UP, dtype=torch.int64)
+
+    def escape_driving(self):
+        return torch.tensor([self.calls in self.driving])
+
+
+@pytest.mark.parametrize("driving, expected", [((1, 2), True), ((2,), True), ((1,), False), ((), False)])
+def test_a_collision_is_the_escapes_when_the_escape_took_that_step(driving, expected):
+    record = run_episodes(scenario_env(OPEN, []), IntoTheEdge(driving), 1).records[0]
+    assert record.collision and record.steps == 2
+    assert record.escape_collision is expected
+
+
 def test_cycle_escape_settings_are_checked():
     with pytest.raises(ValueError, match="cycle must be >= 2, got 1"):
         FrozenEscape(Cycling(), after=None, steps=6, cycle=1)
@@ -335,6 +359,7 @@ def test_eval_records_the_escape_and_reports_label_it(tmp_path):
     rows = read_episodes_csv(tmp_path / "escape" / "episodes.csv")
     assert result["escape_episodes"] == sum(r.escape_steps > 0 for r in rows)
     assert result["escape_episodes_collided"] == sum(r.escape_steps > 0 and r.collision for r in rows)
+    assert result["escape_collisions"] == sum(r.escape_collision for r in rows)
     assert "escape_episodes" not in plain
     assert all(r.escape_steps == 0 for r in read_episodes_csv(tmp_path / "plain" / "episodes.csv"))
     cycle = evaluate(compose_eval(*overrides, "eval.escape_cycle=4"), tmp_path / "cycle", echo=False)

@@ -28,6 +28,7 @@ def rec(
     ret=0.0,
     outcome=None,
     escape_steps=0,
+    escape_collision=False,
 ):
     if outcome is None:
         outcome = "success" if success else "collision_static" if collision else "timeout_wander"
@@ -44,13 +45,22 @@ def rec(
         manhattan=manhattan,
         ret=ret,
         escape_steps=escape_steps,
+        escape_collision=escape_collision,
     )
 
 
 RECORDS = [
     rec(0, success=True, steps=10, optimal=8, manhattan=5, ret=170.0),  # cost 2.0, detour 25 %
     rec(1, success=True, steps=6, optimal=6, manhattan=6, ret=150.0),  # cost 1.0, detour 0 %
-    rec(2, collision=True, steps=3, ret=-100.0, outcome="collision_moving_entered"),
+    rec(
+        2,
+        collision=True,
+        steps=3,
+        ret=-100.0,
+        outcome="collision_moving_entered",
+        escape_steps=1,
+        escape_collision=True,
+    ),
     rec(3, timeout=True, steps=40, ret=-40.0, outcome="timeout_stuck", escape_steps=6),
 ]
 
@@ -135,6 +145,7 @@ def test_episodes_csv_round_trip(tmp_path):
     assert header.index("outcome") == 12  # the columns before it keep their positions
     assert [c[12] for c in cells] == [r.outcome for r in RECORDS]
     assert [int(c[header.index("escape_steps")]) for c in cells] == [r.escape_steps for r in RECORDS]
+    assert [c[header.index("escape_collision")] for c in cells] == ["0", "0", "1", "0"]
 
 
 def test_episodes_csv_without_outcomes_is_rejected(tmp_path):

@@ -279,14 +279,17 @@ def test_eval_files_carry_the_outcomes(tmp_path):
     assert out["outcome_params"] == {"stuck_window": STUCK_WINDOW, "stuck_max_cells": STUCK_MAX_CELLS}
     assert json.loads((tmp_path / "eval.json").read_text())["outcomes"] == out["outcomes"]
     assert out["actions"] is None  # a classical policy
-    # A file without the escape_steps column reads with 0 escape steps.
+    # A file without the escape columns reads with 0 escape steps and no escape collision.
     header, *lines = (tmp_path / "episodes.csv").read_text().splitlines()
-    cut = header.split(",").index("escape_steps")
+    cut = {header.split(",").index(c) for c in ("escape_steps", "escape_collision")}
     older = tmp_path / "older.csv"
     older.write_text(
-        "\n".join(",".join(x for k, x in enumerate(line.split(",")) if k != cut) for line in [header, *lines])
+        "\n".join(
+            ",".join(x for k, x in enumerate(line.split(",")) if k not in cut) for line in [header, *lines]
+        )
     )
-    assert read_episodes_csv(older) == rows and all(r.escape_steps == 0 for r in rows)
+    assert read_episodes_csv(older) == rows
+    assert all(r.escape_steps == 0 and not r.escape_collision for r in rows)
 
 
 # ---------------------------------------------------------------- greedy vs sampled actions

@@ -176,6 +176,7 @@ def _evaluate(
         escaped = [r for r in records if r.escape_steps > 0]
         metrics["escape_episodes"] = len(escaped)
         metrics["escape_episodes_collided"] = sum(r.collision for r in escaped)
+        metrics["escape_collisions"] = sum(r.escape_collision for r in escaped)  # on an escape's step
     result: dict[str, Any] = {
         "policy": pol.name,
         "checkpoint": checkpoint,

@@ -81,6 +81,7 @@ class FrozenEscape(Policy):
         self.left = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps still to take
         self.stood = torch.full((n, self.steps), -1, dtype=torch.int64, device=dev)  # cells of the escape
         self.taken = torch.zeros(n, dtype=torch.int64, device=dev)  # escape steps in each env's episode
+        self.driving = torch.zeros(n, dtype=torch.bool, device=dev)  # the last action was the escape's
         # the robot's cells over the last ``cycle`` steps, newest first; the negative fill counts as
         # ``cycle`` distinct cells, so no cycle is seen before the window holds ``cycle`` real steps
         self._blank = -1 - torch.arange(self.cycle or 1, device=dev).expand(n, -1)
@@ -96,10 +97,14 @@ class FrozenEscape(Policy):
         self.left[env_ids] = 0
         self.stood[env_ids] = -1
         self.taken[env_ids] = 0
+        self.driving[env_ids] = False
         self.history[env_ids] = self._blank[env_ids]
 
     def episode_escape_steps(self) -> torch.Tensor | None:
         return self.taken if self._n > 0 else None
+
+    def escape_driving(self) -> torch.Tensor | None:
+        return self.driving if self._n > 0 else None
 
     def act(self, env: GridNavEnv, td: TensorDictBase, active: torch.Tensor) -> torch.Tensor:
         action = self.inner.act(env, td, active)
@@ -132,6 +137,7 @@ class FrozenEscape(Policy):
             self.history = torch.where(start.unsqueeze(1), self._blank, self.history)
         self.stood = torch.where(start.unsqueeze(1), torch.full_like(self.stood, -1), self.stood)
         escaping = active & (self.left > 0)
+        self.driving = escaping
         if not bool(escaping.any()):
             return action
         self.stood = torch.where(

@@ -60,6 +60,7 @@ class EpisodeRecord:
     manhattan: int  #: |start - goal|_1
     ret: float  #: undiscounted return (column ``return`` in the CSV)
     escape_steps: int = 0  #: steps the frozen-obstacle escape drove (``eval.escape_after``; else 0)
+    escape_collision: bool = False  #: the first collision came on a step the escape drove
 
     def __post_init__(self) -> None:
         o = self.outcome
@@ -100,8 +101,9 @@ CSV_COLUMNS = (
     "detour_percentage",
     "outcome",  # after the first columns, so readers of those by position keep working
     "escape_steps",
+    "escape_collision",
 )
-OPTIONAL_COLUMNS = ("escape_steps",)  #: read as 0 from a file without them
+OPTIONAL_COLUMNS = ("escape_steps", "escape_collision")  #: read as 0 from a file without them
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -202,7 +204,7 @@ def write_episodes_csv(records: Sequence[EpisodeRecord], path: str | Path) -> No
         for r in records:
             row = {f.name: getattr(r, f.name) for f in fields(r)}
             row["return"] = row.pop("ret")
-            for key in ("success", "collision", "timeout"):
+            for key in ("success", "collision", "timeout", "escape_collision"):
                 row[key] = int(row[key])
             # G2RL's path metrics are defined for successful episodes only; blank otherwise.
             row["moving_cost"] = f"{r.moving_cost:.6g}" if r.success else ""
@@ -238,6 +240,7 @@ def read_episodes_csv(path: str | Path) -> list[EpisodeRecord]:
                     manhattan=int(row["manhattan"]),
                     ret=float(row["return"]),
                     escape_steps=int(row.get("escape_steps") or 0),
+                    escape_collision=row.get("escape_collision") == "1",
                 )
             )
     return out
@@ -271,6 +274,7 @@ def format_table(metrics: dict[str, Any], title: str = "") -> str:
     if "escape_episodes" in metrics:  # eval.escape_after: the episodes the escape drove in
         rows.append(("escape_episodes", str(metrics["escape_episodes"]), ""))
         rows.append(("escape_episodes_collided", str(metrics["escape_episodes_collided"]), ""))
+        rows.append(("escape_collisions", str(metrics["escape_collisions"]), ""))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows + [("", "value", "")])
     lines = [title] if title else []

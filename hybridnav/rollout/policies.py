@@ -69,6 +69,11 @@ class Policy:
         ``EpisodeRecord.escape_steps`` records); None for a policy without the escape."""
         return None
 
+    def escape_driving(self) -> torch.Tensor | None:
+        """(N,) bool the envs whose last action came from the escape (what
+        ``EpisodeRecord.escape_collision`` is judged by); None for a policy without the escape."""
+        return None
+
 
 class AStarFollower(Policy):
     """Follow the static A* guidance of the current world, blind to moving obstacles.

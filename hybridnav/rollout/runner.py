@@ -119,7 +119,7 @@ def run_episodes(
         td.set("action", action)
         before = book.state  # the snapshot of the state the action was chosen in
         out = env.step(td)["next"]
-        book.step(before, env.state(), action, out)
+        book.step(before, env.state(), action, out, policy.escape_driving())
         ended = book.ended(out)
         if ended.numel():
             book.finish(ended, out, policy.name, seed, progress, policy.episode_escape_steps())
@@ -177,6 +177,7 @@ class _Episodes:
         self.world = self.state.world_id.cpu()  # (N,) pool index of each env's world
         self.moves = torch.tensor(MOVES, dtype=torch.int64, device=dev)  # (5, 2) action -> (d_row, d_col)
         self.first_hit = torch.full((n,), NO_COLLISION, dtype=torch.int64, device=dev)  # 1st collision kind
+        self.escape_hit = torch.zeros(n, dtype=torch.bool)  # the first collision came on an escape's step
         self.history = torch.zeros(n, STUCK_WINDOW, dtype=torch.int64, device=dev)  # robot cell after step t
         self.env_ids = torch.arange(n, device=dev)
         # per recorded env: robot cells, obstacle cells, the active obstacle slots (inactive ones are
@@ -196,9 +197,17 @@ class _Episodes:
                     keep,
                 )
 
-    def step(self, before: EnvState, state: EnvState, action: torch.Tensor, out: TensorDictBase) -> None:
+    def step(
+        self,
+        before: EnvState,
+        state: EnvState,
+        action: torch.Tensor,
+        out: TensorDictBase,
+        escaping: torch.Tensor | None = None,
+    ) -> None:
         """One env step: the robot's cell into its ring slot, the kind of each live episode's first
-        collision, the returns and the traces."""
+        collision (and whether ``escaping`` (N,), the envs an escape drove in this step, holds it), the
+        returns and the traces."""
         n, dev, active = self.env.num_envs, self.env.device, self.active
         self.state = state
         self.history[self.env_ids, (state.steps - 1) % STUCK_WINDOW] = state.cell
@@ -214,6 +223,8 @@ class _Episodes:
                     "(not a static cell, the map edge or a moving obstacle's cell); env contract changed?"
                 )
             self.first_hit = torch.where(new_hit, kind, self.first_hit)
+            if escaping is not None:
+                self.escape_hit |= (new_hit & escaping.to(dev)).cpu()
         self.ret += torch.where(active, out["reward"].reshape(n).cpu().double(), 0.0)
         self.collided |= out["collision"].reshape(n).cpu() & active
         if self.traces:
@@ -274,6 +285,7 @@ class _Episodes:
                 manhattan=abs(sr - gr) + abs(sc - gc),
                 ret=float(self.ret[i]),
                 escape_steps=int(escaped[i]),
+                escape_collision=bool(self.escape_hit[i]),
             )
             self.records.append(rec)
             if i in self.traces:
@@ -299,6 +311,7 @@ class _Episodes:
         self.ret[restart] = 0.0
         self.collided[restart] = False
         self.first_hit[restart.to(self.env.device)] = NO_COLLISION
+        self.escape_hit[restart] = False
         self.active[restart] = True
         self.start(restart, state)
 
