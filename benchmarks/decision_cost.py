@@ -14,10 +14,12 @@ of decisions/s (and the slowest and fastest round) and the ratio learned / ``ast
     python benchmarks/decision_cost.py                                   # 50, 100, 200, 256 a side
     python benchmarks/decision_cost.py --sizes 50 256 --rounds 3 --steps 10 --num-envs 64 --json cost.json
     python benchmarks/decision_cost.py --escape-after 40   # also the learned planner in the escape wrapper
+    python benchmarks/decision_cost.py --escape-after 40 --escape-cycle 20   # with the cycle escape too
 
 ``--escape-after N`` adds a fourth policy, the learned planner wrapped in the frozen-obstacle escape
 (:class:`hybridnav.rollout.escape.FrozenEscape`, ``eval.escape_after=N``), on its own envs: its rate
 against the learned planner's is what the wrapper's bookkeeping (and any escape it drives) costs.
+``--escape-cycle M`` turns the wrapper's cycle escape on too (``eval.escape_cycle=M``).
 
 Torch runs on ``--threads`` threads (1 by default). A benchmark, not a test: nothing is asserted.
 """
@@ -97,10 +99,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "--escape-after", type=int, default=None, help="also time the learned planner with the escape"
     )
     parser.add_argument("--escape-steps", type=int, default=6, help="steps of each escape")
+    parser.add_argument(
+        "--escape-cycle", type=int, default=None, help="with --escape-after: the cycle escape too"
+    )
     args = parser.parse_args(argv)
     if args.escape_after is not None and (args.escape_after < 1 or args.escape_steps < 1):
         got = f"{args.escape_after} and {args.escape_steps}"
         parser.error(f"--escape-after and --escape-steps must be >= 1, got {got}")
+    if args.escape_cycle is not None and (args.escape_after is None or args.escape_cycle < 2):
+        parser.error(f"--escape-cycle needs --escape-after and must be >= 2, got {args.escape_cycle}")
     torch.set_num_threads(args.threads)
 
     learned, ckpt = load_learned_policy(args.checkpoint, "ppo", "cpu")
@@ -116,7 +123,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "fov_replan": FovReplanPolicy(),
         }
         if args.escape_after is not None:  # one wrapper per size: it keeps per-env counters
-            policies["learned_escape"] = FrozenEscape(learned, args.escape_after, args.escape_steps)
+            policies["learned_escape"] = FrozenEscape(
+                learned, args.escape_after, args.escape_steps, args.escape_cycle
+            )
         for name in names:
             runners[(size, name)] = Runner(policies[name], make_env(size, stored, args.num_envs))
             runners[(size, name)].run(2)  # warm-up: compilation, first touch of the arrays
@@ -155,6 +164,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "threads": args.threads,
         "escape_after": args.escape_after,
         "escape_steps": args.escape_steps if args.escape_after is not None else None,
+        "escape_cycle": args.escape_cycle,
         "machine": {
             "cpu_count": os.cpu_count(),
             "python": platform.python_version(),

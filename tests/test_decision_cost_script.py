@@ -26,8 +26,16 @@ def test_decision_cost_times_the_learned_planner_with_the_escape(tmp_path):
     assert result["escape_after"] == 40 and out.exists()
     plain = load().main(["--sizes", "20", "--rounds", "1", "--steps", "2", "--num-envs", "2"])
     assert "learned_escape" not in plain["rows"][0] and plain["escape_after"] is None
+    cycle = load().main([*args, "--escape-cycle", "20"])
+    assert cycle["rows"][0]["learned_escape"]["median"] > 0 and cycle["escape_cycle"] == 20
 
 
 def test_decision_cost_refuses_an_escape_below_one():
     with pytest.raises(SystemExit):
         load().main(["--escape-after", "0"])
+
+
+@pytest.mark.parametrize("args", [["--escape-cycle", "20"], ["--escape-after", "40", "--escape-cycle", "1"]])
+def test_decision_cost_refuses_a_cycle_escape_without_the_escape_or_below_two(args):
+    with pytest.raises(SystemExit):
+        load().main(args)
