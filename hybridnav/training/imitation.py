@@ -377,12 +377,7 @@ def _fit(
                 w = near.weights(stored) if near is not None else 1.0
                 w = w * goal.weights(stored) if goal is not None else w
                 objective = (per_state * w).sum() / w.sum()
-            optimizer.zero_grad(set_to_none=True)
-            objective.backward()
-            if cosine:
-                _anneal(optimizer, base, step, total)
-                step += 1
-            optimizer.step()
+            step = _descend(optimizer, objective, base, step, total if cosine else None)
             loss_sum += loss.detach() * idx.numel()
             greedy = logits.detach().argmax(-1)
             if target.dim() == 2:
@@ -399,6 +394,20 @@ def _anneal(optimizer: torch.optim.Optimizer, base: list[float], step: int, tota
     scale = 0.5 * (1.0 + math.cos(math.pi * step / total))
     for group, lr in zip(optimizer.param_groups, base, strict=True):
         group["lr"] = lr * scale
+
+
+def _descend(
+    optimizer: torch.optim.Optimizer, objective: torch.Tensor, base: list[float], step: int, total: int | None
+) -> int:
+    """One gradient step on ``objective``, the rate annealed first (:func:`_anneal`) when the fit has a
+    cosine schedule of ``total`` steps (None: constant rate); the index of the next annealed step."""
+    optimizer.zero_grad(set_to_none=True)
+    objective.backward()
+    if total is not None:
+        _anneal(optimizer, base, step, total)
+        step += 1
+    optimizer.step()
+    return step
 
 
 def _window(
@@ -472,12 +481,7 @@ def _fit_sequences(
         logits = masked_scores(scores, None if mask is None else mask.flatten(0, 1))
         target = target.flatten()
         loss = nn.functional.cross_entropy(logits, target, ignore_index=-100)  # -100: past a row's end
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cosine:
-            _anneal(optimizer, base, step, total)
-            step += 1
-        optimizer.step()
+        step = _descend(optimizer, loss, base, step, total if cosine else None)
         valid = target >= 0
         loss_sum += loss.detach() * valid.sum()
         hits += ((logits.detach().argmax(-1) == target) & valid).sum()
