@@ -54,6 +54,14 @@ TINY_TRAIN = [
     "train.checkpoint_every=256",
     "train.log_every=256",
 ]
+#: the worlds of the imitation tests: 20 x 20 maps, a pool of 128, 2 % moving obstacles
+IMITATION_WORLDS = (
+    "map.height=20",
+    "map.width=20",
+    "map.pool_size=128",
+    "map.prefetch=false",
+    "env.dynamic_density=0.02",
+)
 #: PPO on TINY_RUN's batches: two minibatches per epoch
 PPO_TINY = ["algo.minibatch_size=128"]
 #: DQN on TINY_RUN's batches: learning starts after the first batch

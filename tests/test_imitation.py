@@ -18,19 +18,11 @@ from hybridnav.training import imitation, load_policy, run_settings, train
 from hybridnav.training.export import export_model
 from hybridnav.training.imitation import ImitationSettings, warm_start
 
-from conftest import compose_cfg
-
-SMALL = (
-    "map.height=20",
-    "map.width=20",
-    "map.pool_size=128",
-    "map.prefetch=false",
-    "env.dynamic_density=0.02",
-)
+from conftest import IMITATION_WORLDS, compose_cfg
 
 
 def cloned_success(lr: float, rounds: int = 2, frames: int = 16_384, epochs: int = 4) -> tuple[float, dict]:
-    settings = run_settings(compose_cfg(*SMALL))
+    settings = run_settings(compose_cfg(*IMITATION_WORLDS))
     torch.manual_seed(0)
     net = MLP((6, 15, 15), 5, hidden=128)
     im = ImitationSettings(rounds=rounds, frames_per_round=frames, epochs=epochs, num_envs=128, lr=lr)
@@ -52,7 +44,7 @@ def test_dagger_clones_the_replanner_and_a_frozen_learner_does_not():
 
 
 def test_collected_states_are_in_step_order_and_do_not_depend_on_the_collector_batch(monkeypatch):
-    world = run_settings(compose_cfg(*SMALL, "env.action_mask=static")).world
+    world = run_settings(compose_cfg(*IMITATION_WORLDS, "env.action_mask=static")).world
     torch.manual_seed(0)
     net = MLP((6, 15, 15), 5, hidden=32)
 
@@ -127,7 +119,7 @@ def test_gathered_states_are_the_rounds_in_order_held_in_one_buffer():
 
 
 def test_near_states_are_those_with_a_moving_obstacle_within_two_moves():
-    world = run_settings(compose_cfg(*SMALL)).world
+    world = run_settings(compose_cfg(*IMITATION_WORLDS)).world
     near = imitation.NearStates.of(world, steps_per_unit=2, weight=3.0)
     assert (near.channel, near.value, near.half) == (4, 4, 7)  # latest of 3 frames, moving_value 2 in halves
     obs = torch.zeros((5, 6, 15, 15), dtype=torch.int8)
@@ -282,7 +274,7 @@ def test_bad_imitation_settings_name_the_key(overrides, key):
 
 def test_train_with_a_warm_start_records_it(tmp_path):
     cfg = compose_cfg(
-        *SMALL,
+        *IMITATION_WORLDS,
         "train.imitation=reactive",
         "imitation.rounds=1",
         "imitation.frames_per_round=2048",

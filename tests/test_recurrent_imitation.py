@@ -15,15 +15,7 @@ from hybridnav.rollout.runner import EvaluationSet
 from hybridnav.training import imitation, run_settings
 from hybridnav.training.imitation import ImitationSettings, warm_start
 
-from conftest import compose_cfg
-
-SMALL = (
-    "map.height=20",
-    "map.width=20",
-    "map.pool_size=128",
-    "map.prefetch=false",
-    "env.dynamic_density=0.02",
-)
+from conftest import IMITATION_WORLDS, compose_cfg
 
 
 def _gru(cell: str = "gru", hidden: int = 32, memory: int = 16) -> RecurrentNetworks:
@@ -33,7 +25,7 @@ def _gru(cell: str = "gru", hidden: int = 32, memory: int = 16) -> RecurrentNetw
 
 def test_sequence_data_is_each_envs_row_of_steps_with_its_episode_starts():
     # episodes of at most 6 steps: every row holds several episode starts
-    world = run_settings(compose_cfg(*SMALL, "env.action_mask=static", "env.max_steps=6")).world
+    world = run_settings(compose_cfg(*IMITATION_WORLDS, "env.action_mask=static", "env.max_steps=6")).world
     net = _gru()
 
     def collect(sequences: bool):  # 21 steps of 16 envs from a fresh reset, the untrained GRU driving
@@ -138,7 +130,7 @@ def test_sequence_fit_draws_the_rows_fit_states_asks_for(order):
 
 
 def test_gru_warm_start_clones_the_replanner():
-    settings = run_settings(compose_cfg(*SMALL))
+    settings = run_settings(compose_cfg(*IMITATION_WORLDS))
     net = _gru(hidden=128, memory=64)
     im = ImitationSettings(rounds=2, frames_per_round=16_384, epochs=4, num_envs=128, lr=1e-3)
     stats = warm_start(net, "fov_replan", im, settings.world, seed=0, device=torch.device("cpu"))
