@@ -172,7 +172,7 @@ def _evaluate(
     settings = _episode_settings(resolved, ev, checkpoint, ckpt)
     records, traces, seconds = _run_pools(settings, policy, ev, pol.name)
     metrics = summarize(records, seconds)
-    if ev.escape_after is not None or ev.escape_cycle is not None:  # the episodes it drove in, collided
+    if isinstance(policy, FrozenEscape):  # the episodes the escape drove in, and those that collided
         escaped = [r for r in records if r.escape_steps > 0]
         metrics["escape_episodes"] = len(escaped)
         metrics["escape_episodes_collided"] = sum(r.collision for r in escaped)
