@@ -198,7 +198,7 @@ def _collect(
         return torch.cat(obs_buf), torch.cat(lab_buf), masks, stats
     shape = (n, steps)
     obs = torch.cat([o.reshape(n, -1, *o.shape[1:]) for o in obs_buf], 1)
-    labels = torch.cat([x.reshape(*shape[:1], -1, *x.shape[1:]) for x in lab_buf], 1)
+    labels = torch.cat([x.reshape(n, -1, *x.shape[1:]) for x in lab_buf], 1)
     masks = torch.cat([x.reshape(n, -1, x.shape[-1]) for x in mask_buf], 1) if mask_buf else None
     done = torch.cat(done_buf, 1)
     starts = torch.ones(shape, dtype=torch.bool, device=done.device)
