@@ -442,6 +442,9 @@ class EvalSettings:
     #: the cycle escape: the same escape also starts once the robot has stood on at most three cells
     #: over the last ``escape_cycle`` steps with no moving obstacle within two cells; null = off
     escape_cycle: int | None = None
+    #: learned policies: average the network's scores over mirrored and turned views of the observation
+    #: (:mod:`hybridnav.models.symmetry`): ``flips`` (4 views) or ``dihedral`` (8); null = the one view
+    symmetry: str | None = None
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ from hybridnav.env.grid_env import GridNavEnv
 from hybridnav.evaluation.settings import EvalSettings, PolicySettings, eval_settings, merge_env_config
 from hybridnav.files import write_atomic
 from hybridnav.models import action_spec, greedy_policy, ppo_actor, uses_action_mask
+from hybridnav.models.recurrent import RecurrentNetworks
+from hybridnav.models.symmetry import SymmetricScores
 from hybridnav.rendering import EpisodeTrace, save_episode
 from hybridnav.rollout.escape import FrozenEscape
 from hybridnav.rollout.metrics import EpisodeRecord, format_table, summarize, write_episodes_csv
@@ -54,19 +56,22 @@ from hybridnav.rollout.runner import RunResult, run_episodes
 
 
 def load_learned_policy(
-    path: str, name: str, device: str, actions: str = "greedy"
+    path: str, name: str, device: str, actions: str = "greedy", symmetry: str | None = None
 ) -> tuple[LearnedPolicy, dict[str, Any]]:
     """Load a checkpoint for ``policy=ppo`` / ``policy=dqn``: (policy, checkpoint dict).
 
     With ``actions="greedy"`` the policy takes the argmax of the network's scores (over the allowed
     actions if the checkpoint was trained with an action mask); with ``"sample"`` (PPO only) it is the
     PPO actor run under ``ExplorationType.RANDOM``, drawing each action from the (masked, likewise)
-    categorical over the logits, with torch's global RNG. The file is read once.
+    categorical over the logits, with torch's global RNG. With ``symmetry`` (``eval.symmetry``: ``flips``
+    or ``dihedral``) the network's scores are averaged over the mirrored and turned views of each
+    observation first (:class:`~hybridnav.models.symmetry.SymmetricScores`). The file is read once.
 
     Raises:
         FileNotFoundError: the file does not exist (names key ``checkpoint`` and the path).
         ValueError: the file is truncated or not a hybridnav checkpoint, its model does not match
-            its config, or it was trained with an algorithm that ``name`` does not run.
+            its config, or it was trained with an algorithm that ``name`` does not run; ``symmetry``
+            with a recurrent model (its state would mix the views).
     """
     ckpt = load_checkpoint(path, key="checkpoint")
     try:
@@ -75,6 +80,13 @@ def load_learned_policy(
             raise ValueError(f"{path} holds a '{ckpt['algo']}' model but policy={name}; use policy={family}")
         net = network_from_checkpoint(ckpt, path).to(device).eval()
         masked = uses_action_mask(ckpt["config"].get("env") or {})
+        if symmetry is not None:
+            if isinstance(net, RecurrentNetworks):
+                raise ValueError(
+                    f"{path} holds a recurrent model, and eval.symmetry={symmetry} needs a feed-forward one "
+                    f"(the recurrent state would mix the views); leave eval.symmetry unset"
+                )
+            net = SymmetricScores(net, symmetry)
     except ValueError as err:  # the messages name the file and what is wrong with it
         raise ValueError(f"config key 'checkpoint': {err}") from err
     if actions == "sample":
@@ -215,7 +227,7 @@ def _policy_and_config(
     against what the model was trained with."""
     if pol.name not in LEARNED:
         return with_escape(build_policy(pol.name, ev.seed, ev.device), ev), None, composed
-    policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions)  # type: ignore[arg-type]
+    policy, ckpt = load_learned_policy(checkpoint, pol.name, ev.device, ev.actions, ev.symmetry)  # type: ignore[arg-type]
     policy = with_escape(policy, ev)
     stored = ckpt["config"]
     train_seed = stored.get("seed")

@@ -100,13 +100,15 @@ def load_results(paths: Sequence[str | Path], dir_labels: bool = False) -> list[
 
 def label_of(result: dict[str, Any]) -> str:
     """``policy`` plus, for learned ones, the checkpoint's file name (and ``sampled`` for
-    ``eval.actions=sample``), ``escape N`` for a run with ``eval.escape_after=N`` and ``cycle M`` for one
-    with ``eval.escape_cycle=M``."""
+    ``eval.actions=sample``; ``flips`` / ``dihedral`` for ``eval.symmetry``), ``escape N`` for a run with
+    ``eval.escape_after=N`` and ``cycle M`` for one with ``eval.escape_cycle=M``."""
     label = str(result["policy"])
     extra = [Path(result["checkpoint"]).stem] if result.get("checkpoint") else []
     if result.get("actions") == "sample":
         extra.append("sampled")
     ev = (result.get("config") or {}).get("eval") or {}
+    if ev.get("symmetry") is not None:
+        extra.append(str(ev["symmetry"]))
     if ev.get("escape_after") is not None:
         extra.append(f"escape {ev['escape_after']}")
     if ev.get("escape_cycle") is not None:

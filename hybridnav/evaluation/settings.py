@@ -25,6 +25,7 @@ from hybridnav.config import (
     fail,
     typed,
 )
+from hybridnav.models.symmetry import GROUPS
 from hybridnav.resources import is_pretrained_name, pretrained_path
 from hybridnav.rollout.policies import LEARNED, POLICIES
 
@@ -65,6 +66,13 @@ def eval_settings(cfg: Any) -> tuple[EvalSettings, PolicySettings, str | None]:
     check_at_least("eval.escape_cycle", ev.escape_cycle, 2, allow_none=True)
     check_device("eval.device", ev.device)
     check_choice("policy.name", pol.name, POLICIES)
+    if ev.symmetry is not None:
+        check_choice("eval.symmetry", ev.symmetry, GROUPS)
+        if pol.name not in LEARNED:
+            raise ValueError(
+                f"config key 'eval.symmetry' is {ev.symmetry!r} but policy={pol.name}: it averages a learned "
+                f"policy's scores over views, and a classical policy has none; leave it unset"
+            )
     check_choice("eval.actions", ev.actions, ACTIONS)
     if ev.actions == "sample" and pol.name not in SAMPLED:
         why = (
