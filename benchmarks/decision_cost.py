@@ -15,11 +15,14 @@ of decisions/s (and the slowest and fastest round) and the ratio learned / ``ast
     python benchmarks/decision_cost.py --sizes 50 256 --rounds 3 --steps 10 --num-envs 64 --json cost.json
     python benchmarks/decision_cost.py --escape-after 40   # also the learned planner in the escape wrapper
     python benchmarks/decision_cost.py --escape-after 40 --escape-cycle 20   # with the cycle escape too
+    python benchmarks/decision_cost.py --escape-after 40 --escape-cycle 20 --symmetry dihedral
 
 ``--escape-after N`` adds a fourth policy, the learned planner wrapped in the frozen-obstacle escape
 (:class:`hybridnav.rollout.escape.FrozenEscape`, ``eval.escape_after=N``), on its own envs: its rate
 against the learned planner's is what the wrapper's bookkeeping (and any escape it drives) costs.
-``--escape-cycle M`` turns the wrapper's cycle escape on too (``eval.escape_cycle=M``).
+``--escape-cycle M`` turns the wrapper's cycle escape on too (``eval.escape_cycle=M``). ``--symmetry G``
+averages the learned planner's scores over the views of ``G`` (``eval.symmetry``: ``flips`` or ``dihedral``),
+in the ``learned`` column and inside the escape alike.
 
 Torch runs on ``--threads`` threads (1 by default). A benchmark, not a test: nothing is asserted.
 """
@@ -102,6 +105,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--escape-cycle", type=int, default=None, help="with --escape-after: the cycle escape too"
     )
+    parser.add_argument(
+        "--symmetry", choices=("flips", "dihedral"), default=None, help="the learned planner's views"
+    )
     args = parser.parse_args(argv)
     if args.escape_after is not None and (args.escape_after < 1 or args.escape_steps < 1):
         got = f"{args.escape_after} and {args.escape_steps}"
@@ -110,7 +116,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--escape-cycle needs --escape-after and must be >= 2, got {args.escape_cycle}")
     torch.set_num_threads(args.threads)
 
-    learned, ckpt = load_learned_policy(args.checkpoint, "ppo", "cpu")
+    learned, ckpt = load_learned_policy(args.checkpoint, "ppo", "cpu", symmetry=args.symmetry)
     stored = ckpt["config"]
     names: tuple[str, ...] = ("learned", "astar_replan", "fov_replan")
     if args.escape_after is not None:
@@ -150,7 +156,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     head = "| map | learned (decisions/s) | astar_replan | fov_replan |"
     head += " learned + escape |" if "learned_escape" in names else ""
     head += " learned / astar_replan |"
-    print(f"\n{Path(args.checkpoint).name}, {args.num_envs} envs, {args.rounds} rounds x {args.steps} steps")
+    views = f" ({args.symmetry} views)" if args.symmetry else ""
+    runs = f"{args.num_envs} envs, {args.rounds} rounds x {args.steps} steps"
+    print(f"\n{Path(args.checkpoint).name}{views}, {runs}")
     print(head + "\n|---|" + "---:|" * (len(names) + 1))
     for row in rows:
         cells = [f"{row[n]['median']:,.0f} ({row[n]['min']:,.0f}-{row[n]['max']:,.0f})" for n in names]
@@ -165,6 +173,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "escape_after": args.escape_after,
         "escape_steps": args.escape_steps if args.escape_after is not None else None,
         "escape_cycle": args.escape_cycle,
+        "symmetry": args.symmetry,
         "machine": {
             "cpu_count": os.cpu_count(),
             "python": platform.python_version(),

@@ -2,13 +2,13 @@
 # Regenerate every eval.json under results/ from the shipped models (models/*.pt) and the classical
 # policies, then the README tables. Usage: bash results/evaluate_all.sh [section ...]
 # Sections: dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical
-# layouts escape cycle tables (default: all; `tables` regenerates every table and figure from the committed eval.json
+# layouts escape cycle symmetry tables (default: all; `tables` regenerates every table and figure from the committed eval.json
 # files alone). Each eval.json also records the exact command that produced it ("command").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E="python eval.py eval.progress=false"
 EM="python eval.py -m eval.progress=false"  # a multirun: Hydra takes -m before the overrides
-sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts escape cycle tables}")
+sections=("${@:-dynamic50 static50 noguid50 dynamic100 movingai speed ablations sweeps layouts_classical layouts escape cycle symmetry tables}")
 sections=(${sections[@]})
 # Learned models are scored on the worlds named here, whatever map and traffic they were trained on
 # (hybrid.pt was trained on the map-family mixture: without $R it would be scored on that mixture).
@@ -153,6 +153,19 @@ if has cycle; then  # hybrid.pt with both escapes (eval.escape_after=40 eval.esc
     $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_cycle
   done
   $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_cycle
+fi
+if has symmetry; then  # hybrid.pt with both escapes and its scores averaged over the 8 views (eval.symmetry)
+  L="policy=ppo checkpoint=models/hybrid.pt env.dynamic_density=0.01 eval.escape_after=40 eval.escape_cycle=20"
+  L="$L eval.symmetry=dihedral"
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+      hydra.run.dir=results/layouts/movingai/$n/hybrid_dihedral
+  done
+  for fam in maze rooms warehouse; do
+    $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_dihedral
+  done
+  $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_dihedral
 fi
 if has tables; then  # every table between results markers, and its figure, from the eval.json files
   D="--readme docs/results.md --dir-labels"

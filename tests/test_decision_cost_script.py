@@ -28,6 +28,9 @@ def test_decision_cost_times_the_learned_planner_with_the_escape(tmp_path):
     assert "learned_escape" not in plain["rows"][0] and plain["escape_after"] is None
     cycle = load().main([*args, "--escape-cycle", "20"])
     assert cycle["rows"][0]["learned_escape"]["median"] > 0 and cycle["escape_cycle"] == 20
+    assert plain["symmetry"] is None
+    views = load().main([*args, "--escape-cycle", "20", "--symmetry", "dihedral"])
+    assert views["symmetry"] == "dihedral" and views["rows"][0]["learned_escape"]["median"] > 0
 
 
 def test_decision_cost_refuses_an_escape_below_one():
@@ -35,7 +38,11 @@ def test_decision_cost_refuses_an_escape_below_one():
         load().main(["--escape-after", "0"])
 
 
-@pytest.mark.parametrize("args", [["--escape-cycle", "20"], ["--escape-after", "40", "--escape-cycle", "1"]])
-def test_decision_cost_refuses_a_cycle_escape_without_the_escape_or_below_two(args):
+@pytest.mark.parametrize(
+    "args",
+    [["--escape-cycle", "20"], ["--escape-after", "40", "--escape-cycle", "1"], ["--symmetry", "rot45"]],
+    ids=["cycle-alone", "cycle-1", "unknown-views"],
+)
+def test_decision_cost_refuses_bad_escapes_and_views(args):
     with pytest.raises(SystemExit):
         load().main(args)
