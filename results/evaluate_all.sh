@@ -27,6 +27,9 @@ if has dynamic50; then  # the 500 never-seen 50x50 dynamic worlds (eval.seed=123
     $E $R policy=ppo checkpoint=models/$m.pt hydra.run.dir=results/dynamic50/$m
     $E $R policy=ppo checkpoint=models/$m.pt eval.actions=sample hydra.run.dir=results/dynamic50/${m}_sampled
   done
+  # hybrid.pt with both escapes and the 8 views (the symmetry section's configuration)
+  $E $R policy=ppo checkpoint=models/hybrid.pt eval.escape_after=40 eval.escape_cycle=20 eval.symmetry=dihedral \
+    hydra.run.dir=results/dynamic50/hybrid_dihedral
 fi
 if has static50; then  # Table I row 1: static worlds
   $E env=static policy=ppo checkpoint=models/static.pt hydra.run.dir=results/static50/static

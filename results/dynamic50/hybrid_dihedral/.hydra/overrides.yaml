@@ -1,0 +1,8 @@
+- eval.progress=false
+- map=random
+- env.dynamic_density=0.01
+- policy=ppo
+- checkpoint=models/hybrid.pt
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral

@@ -1,0 +1,10 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid.pt
+- env.dynamic_density=0.01
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral
+- map=maze
+- eval.episodes=200
+- eval.pool_size=200

@@ -1,0 +1,11 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid.pt
+- env.dynamic_density=0.01
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral
+- map=movingai
+- map.path=data/movingai/empty-48-48.map
+- eval.episodes=100
+- eval.pool_size=100

@@ -1,0 +1,8 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=outputs/hybrid_seed2/checkpoints/best.pt
+- env.dynamic_density=0.01
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral
+- map=random

@@ -1,0 +1,7 @@
+- eval.progress=false
+- eval.seed=777
+- env.dynamic_density=0.01
+- policy=ppo
+- checkpoint=models/hybrid.pt
+- map=random
+- eval.symmetry=flips

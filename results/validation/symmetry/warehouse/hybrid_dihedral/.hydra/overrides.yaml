@@ -1,0 +1,9 @@
+- eval.progress=false
+- eval.seed=777
+- env.dynamic_density=0.01
+- policy=ppo
+- checkpoint=models/hybrid.pt
+- map=warehouse
+- eval.episodes=200
+- eval.pool_size=200
+- eval.symmetry=dihedral
