@@ -91,6 +91,11 @@ def test_eval_scores_a_shipped_model_with_the_views_and_labels_it(tmp_path):
     assert label_of(both) == "ppo (hybrid, dihedral)" and label_of(plain) == "ppo (hybrid)"
     policy, _ = load_learned_policy(str(pretrained_path("hybrid")), "ppo", "cpu", symmetry="flips")
     assert isinstance(policy.module.module.net, SymmetricScores)  # the greedy argmax reads the average
+    sampled = [*overrides, "eval.actions=sample"]
+    drawn = evaluate(compose_eval(*sampled), tmp_path / "sampled", overrides=sampled, echo=False)
+    assert drawn["episodes"] == 4 and label_of(drawn) == "ppo (hybrid, sampled, dihedral)"
+    actor, _ = load_learned_policy(str(pretrained_path("hybrid")), "ppo", "cpu", "sample", "dihedral")
+    assert any(isinstance(m, SymmetricScores) for m in actor.module.modules())  # the logits are the average
 
 
 def _recurrent_checkpoint(tmp_path) -> str:

@@ -86,7 +86,7 @@ def load_learned_policy(
                     f"{path} holds a recurrent model, and eval.symmetry={symmetry} needs a feed-forward one "
                     f"(the recurrent state would mix the views); leave eval.symmetry unset"
                 )
-            net = SymmetricScores(net, symmetry)
+            net = SymmetricScores(net, symmetry).to(device)
     except ValueError as err:  # the messages name the file and what is wrong with it
         raise ValueError(f"config key 'checkpoint': {err}") from err
     if actions == "sample":
