@@ -413,6 +413,10 @@ class ImitationSettings:
     #: each from the state its row's replay at the epoch's start carries to it; ``rows`` whole rows, window
     #: after window, each from the state the previous window ended in
     sequence_order: str = "shuffled"
+    #: the fit's data augmentation: each minibatch is seen in one view of the grid drawn at random from
+    #: ``flips`` (4) or ``dihedral`` (8), observations, masks and expert actions turned alike
+    #: (:mod:`hybridnav.models.symmetry`); null: as gathered
+    symmetry: str | None = None
 
 
 # ---------------------------------------------------------------------------------------- eval groups

@@ -13,6 +13,8 @@ from hybridnav.models import build_network
 from hybridnav.models.symmetry import GROUPS, SymmetricScores, action_map, view_grid
 from hybridnav.models.symmetry import MOVES as SYMMETRY_MOVES
 from hybridnav.resources import pretrained_path
+from hybridnav.training.config import run_settings
+from hybridnav.training.imitation import _fit, _turned
 
 from conftest import compose_cfg, compose_eval
 
@@ -135,3 +137,72 @@ def test_bad_symmetry_settings_are_refused_before_work(tmp_path, overrides, matc
     with pytest.raises(ValueError, match=match):
         evaluate(compose_eval(*overrides, *TINY), out, overrides=[*overrides, *TINY], echo=False)
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- imitation.symmetry: the fit's views
+def _marks(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """States (int8, half units) with one mark on the up or the left neighbour only, and its move."""
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randint(0, 2, (n, 2, 5, 5), generator=g, dtype=torch.int8)  # noise in channel 0
+    obs[:, 1] = 0
+    labels = torch.where(torch.rand(n, generator=g) < 0.5, UP, LEFT)
+    for action in (UP, LEFT):
+        dr, dc = MOVES[action]
+        obs[labels == action, 1, 2 + dr, 2 + dc] = 2
+    return obs, labels
+
+
+def _accuracy_in_every_view(group: str | None) -> list[float]:
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Flatten(), nn.Linear(50, 64), nn.ReLU(), nn.Linear(64, 5))
+    obs, labels = _marks(2048)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    _fit(net, opt, obs, labels, None, 8, 256, torch.Generator().manual_seed(0), views=group)
+    x = obs.float() / 2
+    with torch.no_grad():
+        return [float((net(view_grid(x, v)).argmax(1) == index_of(v)[labels]).float().mean()) for v in VIEWS]
+
+
+def index_of(view) -> torch.Tensor:
+    return torch.tensor(action_map(view))
+
+
+def test_the_fit_in_random_views_learns_the_moves_the_data_never_shows():
+    plain = _accuracy_in_every_view(None)
+    turned = _accuracy_in_every_view("dihedral")
+    assert plain[0] > 0.95 and min(plain) < 0.5  # seen only up and left, it cannot go down or right
+    assert min(turned) > 0.95  # each minibatch in a random view: every direction, labels turned alike
+
+
+def test_the_fit_turns_the_masks_and_the_action_sets_with_the_observation():
+    obs, labels = _marks(64)
+    x = obs.float() / 2
+    sets = torch.zeros(64, 5, dtype=torch.bool).scatter_(1, labels.unsqueeze(1), True)
+    mask = sets | (torch.arange(5) == IDLE)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(16):
+        state = g.get_state()
+        turned, turned_mask, turned_labels = _turned("dihedral", x, mask, labels, g)
+        g.set_state(state)
+        _, _, turned_sets = _turned("dihedral", x, None, sets, g)
+        marked = turned[:, 1].flatten(1).argmax(1)  # the mark's cell in the turned view
+        dr, dc = marked // 5 - 2, marked % 5 - 2
+        assert all(MOVES[int(a)] == (int(r), int(c)) for a, r, c in zip(turned_labels, dr, dc, strict=True))
+        assert torch.equal(turned_sets, turned_mask & ~(torch.arange(5) == IDLE))
+        assert torch.equal(turned_sets.float().argmax(1), turned_labels)
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["imitation.symmetry=rot45"], r"'imitation\.symmetry' must be one of.*'rot45'"),
+        (
+            ["model=gru", "imitation.symmetry=flips"],
+            r"'imitation\.symmetry' must be None with model\.name='gru'",
+        ),
+    ],
+    ids=["unknown-group", "recurrent"],
+)
+def test_bad_imitation_views_are_refused(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        run_settings(compose_cfg("train.imitation=fov_replan", *overrides))

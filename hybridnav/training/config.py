@@ -53,6 +53,7 @@ from hybridnav.config import (
 )
 from hybridnav.experts import EXPERTS
 from hybridnav.models.precision import PRECISIONS
+from hybridnav.models.symmetry import GROUPS
 from hybridnav.training.imitation import check_storable
 from hybridnav.training.optim import OPTIMIZERS
 
@@ -295,6 +296,8 @@ def _check_imitation(
     check_choice("imitation.ties", im.ties, IMITATION_TIES)
     check_choice("imitation.sequence_order", im.sequence_order, IMITATION_SEQUENCE_ORDERS)
     check_choice("imitation.lr_schedule", im.lr_schedule, IMITATION_LR_SCHEDULES)
+    if im.symmetry is not None:
+        check_choice("imitation.symmetry", im.symmetry, tuple(GROUPS))
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)
     if t.imitation is not None and algo.name not in PPO_NAMES:
@@ -323,6 +326,7 @@ def _check_recurrent(
             ("imitation.near_weight", im.near_weight, 1.0),
             ("imitation.goal_weight", im.goal_weight, 1.0),
             ("imitation.ties", im.ties, "first"),
+            ("imitation.symmetry", im.symmetry, None),
         ):
             if value != plain:
                 raise ValueError(

@@ -41,6 +41,7 @@ from hybridnav.env import GridNavEnv
 from hybridnav.experts import EXPERTS, IDLE, MOVES, expert_label
 from hybridnav.models.actors import masked_scores
 from hybridnav.models.recurrent import INIT_KEY, MEMORY_KEY, RecurrentNetworks
+from hybridnav.models.symmetry import GROUPS, action_map, view_grid
 
 log = logging.getLogger("hybridnav.train")
 
@@ -335,6 +336,7 @@ def _fit(
     near: NearStates | None = None,
     cosine: bool = False,
     goal: GoalStates | None = None,
+    views: str | None = None,
 ) -> dict[str, float]:
     """Cross-entropy epochs over the data (int8 observations in units of ``1 / steps_per_unit``); returns
     the last epoch's mean loss and accuracy. Each epoch visits ``fit_states`` states drawn without
@@ -344,7 +346,10 @@ def _fit(
     :meth:`NearStates.weights` and :meth:`GoalStates.weights` (the returned loss stays the unweighted
     mean, comparable across weights). With ``cosine``, step ``k`` of the fit's
     ``K`` steps runs at ``lr * (1 + cos(pi * k / K)) / 2``, ``lr`` being the optimizer's base rate,
-    so the fit ends at a rate near 0; the base rate is back in place when the fit returns."""
+    so the fit ends at a rate near 0; the base rate is back in place when the fit returns. With
+    ``views`` (a group of :data:`hybridnav.models.symmetry.GROUPS`), each minibatch is seen in one of
+    its views, drawn from ``generator``: observations turned, masks and labels mapped to the turned
+    grid's actions (the loss and the accuracy are the turned minibatch's)."""
     m = labels.shape[0] if fit_states is None else min(labels.shape[0], fit_states)
     loss_sum = torch.zeros(())
     hits = torch.zeros((), dtype=torch.int64)
@@ -359,11 +364,14 @@ def _fit(
             idx = order[i : i + minibatch]
             stored = obs[idx]
             x = stored.float().div_(steps_per_unit)
-            logits = masked_scores(net(x), None if masks is None else masks[idx])
+            mask = None if masks is None else masks[idx]
             target = labels[idx]
+            if views is not None:
+                x, mask, target = _turned(views, x, mask, target, generator)
+            logits = masked_scores(net(x), mask)
             if target.dim() == 2:  # a set of equally good actions: maximise its total probability
-                if masks is not None:  # of the allowed ones (idle, never masked, when none is)
-                    target = target & masks[idx]
+                if mask is not None:  # of the allowed ones (idle, never masked, when none is)
+                    target = target & mask
                     target[:, IDLE] |= ~target.any(1)
                 per_state = logits.logsumexp(-1) - logits.masked_fill(~target, -torch.inf).logsumexp(-1)
                 loss = per_state.mean()
@@ -387,6 +395,23 @@ def _fit(
     for group, lr in zip(optimizer.param_groups, base, strict=True):
         group["lr"] = lr
     return {"loss": float(loss_sum) / m, "accuracy": float(hits) / m}
+
+
+def _turned(
+    group: str, x: torch.Tensor, mask: torch.Tensor | None, target: torch.Tensor, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """A minibatch seen in one view of ``group`` drawn from ``generator``: the observations ``x`` (B, C, S,
+    S) turned, and the (B, 5) masks or action sets and the (B,) action ids mapped to the turned grid's
+    actions."""
+    views = GROUPS[group]
+    view = views[int(torch.randint(len(views), (), generator=generator, device=generator.device))]
+    index = torch.tensor(action_map(view), device=target.device)  # action a -> the turned grid's id
+
+    def columns(t: torch.Tensor) -> torch.Tensor:  # out[:, index[a]] = t[:, a]
+        return torch.empty_like(t).index_copy_(1, index, t)
+
+    target = columns(target) if target.dim() == 2 else index[target]
+    return view_grid(x, view), None if mask is None else columns(mask), target
 
 
 def _anneal(optimizer: torch.optim.Optimizer, base: list[float], step: int, total: int) -> None:
@@ -626,6 +651,7 @@ def warm_start(
                     near,
                     cosine=settings.lr_schedule == "cosine",
                     goal=goal,
+                    views=settings.symmetry,
                 )
             states = gathered[1].shape[0] * (gathered[1].shape[1] if recurrent else 1)
             stats = {
