@@ -122,7 +122,7 @@ escape() {  # the frozen-obstacle escape (eval.escape_after=40): the two models,
   done
 }
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
-  for m in hybrid_layouts hybrid_layouts_shielded hybrid hybrid_shielded; do
+  for m in hybrid_layouts hybrid_layouts_shielded hybrid hybrid_shielded hybrid_symmetric; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
     for f in data/movingai/*.map; do
       n=$(basename "$f" .map)
@@ -133,7 +133,7 @@ if has layouts; then  # the models trained on map=mix on the map families, the M
       $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
     done
     case $m in  # hybrid and hybrid_shielded on random 50x50: their results/dynamic50/ runs
-      hybrid_layouts*) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
+      hybrid_layouts* | hybrid_symmetric) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
     esac
   done
   for m in hybrid_random hybrid_random_shielded; do  # the models trained on random maps alone

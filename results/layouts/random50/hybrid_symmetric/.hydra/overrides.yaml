@@ -1,0 +1,5 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid_symmetric.pt
+- env.dynamic_density=0.01
+- map=random

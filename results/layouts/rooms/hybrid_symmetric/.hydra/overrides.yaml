@@ -1,0 +1,7 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=models/hybrid_symmetric.pt
+- env.dynamic_density=0.01
+- map=rooms
+- eval.episodes=200
+- eval.pool_size=200

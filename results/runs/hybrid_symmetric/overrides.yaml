@@ -1,0 +1,5 @@
+- +experiment=hybrid_symmetric
+- imitation.ties=any
+- seed=1
+- train.num_threads=1
+- train.progress=lines

@@ -1,0 +1,4 @@
+- +experiment=hybrid_symmetric
+- seed=2
+- train.num_threads=1
+- train.progress=lines

@@ -1,0 +1,8 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=outputs/hybrid_symmetric_ties_seed2/checkpoints/best.pt
+- env.dynamic_density=0.01
+- map=movingai
+- map.path=data/movingai/random-32-32-20.map
+- eval.episodes=100
+- eval.pool_size=100

@@ -1,0 +1,5 @@
+- eval.progress=false
+- policy=ppo
+- checkpoint=outputs/hybrid_symmetric_ties_seed2/checkpoints/best.pt
+- env.dynamic_density=0.01
+- map=random

@@ -1,0 +1,9 @@
+- eval.progress=false
+- eval.seed=777
+- env.dynamic_density=0.01
+- policy=ppo
+- checkpoint=outputs/hybrid_symmetric_ties_seed1/checkpoints/best.pt
+- map=random
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral

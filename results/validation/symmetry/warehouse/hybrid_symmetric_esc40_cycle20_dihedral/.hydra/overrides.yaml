@@ -1,0 +1,11 @@
+- eval.progress=false
+- eval.seed=777
+- env.dynamic_density=0.01
+- policy=ppo
+- checkpoint=outputs/hybrid_symmetric_ties_seed1/checkpoints/best.pt
+- map=warehouse
+- eval.episodes=200
+- eval.pool_size=200
+- eval.escape_after=40
+- eval.escape_cycle=20
+- eval.symmetry=dihedral
