@@ -26,7 +26,7 @@ from hybridnav.resources import pretrained_names
 ROOT = Path(__file__).resolve().parents[1]
 #: what a build reads: the metadata, the package and the shipped folders
 BUILD_INPUTS = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "hybridnav", "conf", "models")
-MAX_WHEEL_BYTES = 14_000_000  #: the models are most of it (ten models: a 13.2 MB wheel)
+MAX_WHEEL_BYTES = 17_000_000  #: the models are most of it (eleven models: a 15.8 MB wheel)
 SMALL_MAP = ["map.height=10", "map.width=10"]
 
 
