@@ -102,18 +102,23 @@ if has layouts_classical; then  # the map families (test seed) and the MovingAI 
     done
   done
 fi
+on_layouts() {  # $1: the run dirs' name; the rest: eval overrides. The eight MovingAI maps, the families
+  local name=$1
+  shift
+  for f in data/movingai/*.map; do
+    n=$(basename "$f" .map)
+    $E "$@" map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
+      hydra.run.dir=results/layouts/movingai/$n/$name
+  done
+  for fam in maze rooms warehouse; do
+    $E "$@" map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$name
+  done
+}
 escape() {  # the frozen-obstacle escape (eval.escape_after=40): the two models, field_replan on the families
   X="eval.escape_after=40"
   for m in hybrid hybrid_shielded; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01 $X"
-    for f in data/movingai/*.map; do
-      n=$(basename "$f" .map)
-      $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-        hydra.run.dir=results/layouts/movingai/$n/${m}_escape
-    done
-    for fam in maze rooms warehouse; do
-      $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/${m}_escape
-    done
+    on_layouts ${m}_escape $L
     $E $L map=random hydra.run.dir=results/layouts/random50/${m}_escape
   done
   for fam in maze rooms warehouse; do
@@ -124,14 +129,7 @@ escape() {  # the frozen-obstacle escape (eval.escape_after=40): the two models,
 if has layouts; then  # the models trained on map=mix on the map families, the MovingAI maps and 50x50
   for m in hybrid_layouts hybrid_layouts_shielded hybrid hybrid_shielded hybrid_symmetric; do
     L="policy=ppo checkpoint=models/$m.pt env.dynamic_density=0.01"
-    for f in data/movingai/*.map; do
-      n=$(basename "$f" .map)
-      $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-        hydra.run.dir=results/layouts/movingai/$n/$m
-    done
-    for fam in maze rooms warehouse; do
-      $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/$m
-    done
+    on_layouts $m $L
     case $m in  # hybrid and hybrid_shielded on random 50x50: their results/dynamic50/ runs
       hybrid_layouts* | hybrid_symmetric) $E $L map=random hydra.run.dir=results/layouts/random50/$m ;;
     esac
@@ -147,27 +145,13 @@ fi
 if has escape; then escape; fi
 if has cycle; then  # hybrid.pt with both escapes (eval.escape_after=40 eval.escape_cycle=20)
   L="policy=ppo checkpoint=models/hybrid.pt env.dynamic_density=0.01 eval.escape_after=40 eval.escape_cycle=20"
-  for f in data/movingai/*.map; do
-    n=$(basename "$f" .map)
-    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-      hydra.run.dir=results/layouts/movingai/$n/hybrid_cycle
-  done
-  for fam in maze rooms warehouse; do
-    $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_cycle
-  done
+  on_layouts hybrid_cycle $L
   $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_cycle
 fi
 if has symmetry; then  # hybrid.pt with both escapes and its scores averaged over the 8 views (eval.symmetry)
   L="policy=ppo checkpoint=models/hybrid.pt env.dynamic_density=0.01 eval.escape_after=40 eval.escape_cycle=20"
   L="$L eval.symmetry=dihedral"
-  for f in data/movingai/*.map; do
-    n=$(basename "$f" .map)
-    $E $L map=movingai map.path=$f eval.episodes=100 eval.pool_size=100 \
-      hydra.run.dir=results/layouts/movingai/$n/hybrid_dihedral
-  done
-  for fam in maze rooms warehouse; do
-    $E $L map=$fam eval.episodes=200 eval.pool_size=200 hydra.run.dir=results/layouts/$fam/hybrid_dihedral
-  done
+  on_layouts hybrid_dihedral $L
   $E $L map=random hydra.run.dir=results/layouts/random50/hybrid_dihedral
 fi
 if has tables; then  # every table between results markers, and its figure, from the eval.json files

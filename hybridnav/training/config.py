@@ -297,7 +297,7 @@ def _check_imitation(
     check_choice("imitation.sequence_order", im.sequence_order, IMITATION_SEQUENCE_ORDERS)
     check_choice("imitation.lr_schedule", im.lr_schedule, IMITATION_LR_SCHEDULES)
     if im.symmetry is not None:
-        check_choice("imitation.symmetry", im.symmetry, tuple(GROUPS))
+        check_choice("imitation.symmetry", im.symmetry, GROUPS)
     if im.dynamic_density is not None and not 0.0 <= im.dynamic_density < 1.0:
         fail("imitation.dynamic_density", "in [0, 1)", im.dynamic_density)
     if t.imitation is not None and algo.name not in PPO_NAMES:
